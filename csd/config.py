@@ -1,0 +1,325 @@
+"""Typed, frozen configuration for every part of csd, and the command line generated from it.
+
+Every leaf field becomes one kebab-case flag named after the field alone (``num_envs`` →
+``--num-envs``), so leaf names are unique across the whole tree; :func:`add_arguments` refuses a
+collision. The ``help`` metadata of a field is its ``--help`` text. Each dataclass validates itself in
+``__post_init__`` and names the offending field in its error.
+
+Physical quantities are SI (m, s, rad, N·m) unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin
+
+METHODS = ("ours", "lsd", "metra")
+VARIANTS = ("full", "intrinsic-only", "termination", "contact-avoidance")
+
+
+def opt(default: Any, help: str) -> Any:
+    """A dataclass field with a default and its ``--help`` text."""
+    if isinstance(default, (list, dict, set)):
+        raise TypeError("mutable defaults are not allowed in frozen configs; use a tuple")
+    return field(default=default, metadata={"help": help})
+
+
+def _require(cond: bool, cls: str, name: str, msg: str) -> None:
+    if not cond:
+        raise ValueError(f"{cls}.{name}: {msg}")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """The Newton world: which robot, from which USD, and the MuJoCo solver settings."""
+
+    robot: str = opt("anymal_c", "robot description name (see robots/)")
+    usd: str = opt("", "scene USD to load; empty = the robot's committed scene in robots/")
+    solver_iterations: int = opt(10, "MuJoCo solver (Newton) iterations per substep")
+    ls_iterations: int = opt(10, "MuJoCo line-search iterations per substep")
+    cone: Literal["pyramidal", "elliptic"] = opt("pyramidal", "friction cone model")
+    contact_margin_factor: float = opt(
+        1.5, "per-world contact and constraint buffers = this × the worst case counted from the model"
+    )
+
+    def __post_init__(self) -> None:
+        c = "SceneConfig"
+        _require(self.solver_iterations > 0, c, "solver_iterations", f"must be > 0, got {self.solver_iterations}")
+        _require(self.ls_iterations > 0, c, "ls_iterations", f"must be > 0, got {self.ls_iterations}")
+        _require(self.contact_margin_factor >= 1.0, c, "contact_margin_factor", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """50 Hz joint-position actions tracked by a 400 Hz PD loop."""
+
+    action_scale: float = opt(0.5, "joint-position offset [rad] per unit action")
+    substeps: int = opt(8, "physics substeps per policy step")
+    sim_dt: float = opt(0.0025, "physics substep [s] (400 Hz)")
+    kp: float = opt(80.0, "PD stiffness [N·m/rad]")
+    kd: float = opt(2.0, "PD damping [N·m·s/rad]")
+    effort_limit: float = opt(80.0, "joint torque clip [N·m] (ANYdrive peak)")
+    armature: float = opt(0.06, "joint armature [kg·m²] (reflected rotor inertia)")
+
+    def __post_init__(self) -> None:
+        c = "ControlConfig"
+        _require(self.substeps > 0, c, "substeps", f"must be > 0, got {self.substeps}")
+        _require(self.sim_dt > 0, c, "sim_dt", f"must be > 0, got {self.sim_dt}")
+        _require(self.kp >= 0, c, "kp", f"gains must be non-negative, got {self.kp}")
+        _require(self.kd >= 0, c, "kd", f"gains must be non-negative, got {self.kd}")
+        _require(self.effort_limit > 0, c, "effort_limit", f"must be > 0, got {self.effort_limit}")
+        _require(self.action_scale > 0, c, "action_scale", f"must be > 0, got {self.action_scale}")
+        _require(self.armature >= 0, c, "armature", f"must be >= 0, got {self.armature}")
+
+    @property
+    def dt(self) -> float:
+        """Policy step [s]."""
+        return self.substeps * self.sim_dt
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The vectorized ANYmal-C environment."""
+
+    num_envs: int = opt(4096, "parallel worlds (environments)")
+    episode_length: int = opt(300, "policy steps per episode (6 s at 50 Hz)")
+    terminate_on_base_contact: bool = opt(True, "end an episode when the base touches the ground")
+    spawn_height: float = opt(0.6, "base height at reset [m]")
+    spawn_xy_range: float = opt(0.0, "uniform ± offset of the spawn xy [m]")
+    spawn_yaw_range: float = opt(3.141592653589793, "uniform ± spawn yaw [rad]")
+    joint_noise: float = opt(0.0, "uniform ± noise on the nominal joint angles at reset [rad]")
+    reward_terms: tuple[str, ...] = opt(
+        (
+            "collisions",
+            "feet_air_time",
+            "joint_vel_limits",
+            "joint_acc",
+            "action_rate",
+            "energy",
+            "nominal_joint_pos",
+            "orientation",
+            "base_height",
+        ),
+        "extrinsic reward terms that are computed (see kernels/rewards.py)",
+    )
+    reward_weights: tuple[float, ...] = opt(
+        (30.0, 10.0, 10.0, 2.5e-7, 5e-2, 1e-3, 2.0, 10.0, 5.0),
+        "magnitude of each term's weight, in reward_terms order; multiplied by the policy step dt",
+    )
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+
+    def __post_init__(self) -> None:
+        c = "EnvConfig"
+        from kernels.rewards import TERMS
+
+        _require(self.num_envs > 0, c, "num_envs", f"must be > 0, got {self.num_envs}")
+        _require(self.episode_length > 0, c, "episode_length", f"must be > 0, got {self.episode_length}")
+        for t in self.reward_terms:
+            _require(t in TERMS, c, "reward_terms", f"unknown reward term {t!r}; known: {', '.join(TERMS)}")
+        _require(
+            len(self.reward_weights) == len(self.reward_terms),
+            c,
+            "reward_weights",
+            f"needs one weight per term: {len(self.reward_terms)} terms, {len(self.reward_weights)} weights",
+        )
+        _require(all(w >= 0 for w in self.reward_weights), c, "reward_weights", "weights are magnitudes (>= 0)")
+
+
+@dataclass(frozen=True)
+class SkillConfig:
+    """The skill distribution and the encoder φ."""
+
+    skill_dim: int = opt(2, "skill (and latent) dimension: 2 (disc) or 3 (ball)")
+    skill_radius: float = opt(50.0, "skills are uniform in the disc/ball of this radius")
+    encoder_hidden: tuple[int, ...] = opt((256, 128, 64), "encoder MLP hidden sizes (ReLU)")
+
+    def __post_init__(self) -> None:
+        c = "SkillConfig"
+        _require(self.skill_dim in (2, 3), c, "skill_dim", f"must be 2 or 3, got {self.skill_dim}")
+        _require(self.skill_radius > 0, c, "skill_radius", "must be > 0")
+        _require(all(h > 0 for h in self.encoder_hidden), c, "encoder_hidden", "sizes must be > 0")
+
+
+@dataclass(frozen=True)
+class ObjectiveConfig:
+    """Skill-discovery objective, its Lagrangian constraint and the encoder optimiser."""
+
+    method: Literal["ours", "lsd", "metra"] = opt("ours", "skill-discovery objective")
+    sigma: float = opt(1.0, "intrinsic reward scale σ in 1/(1+σe) (ours)")
+    smooth_l1_beta: float = opt(5.0, "Smooth L1 β of the encoder loss (ours)")
+    lambda_init: float = opt(30.0, "initial Lagrange multiplier")
+    lambda_lr: float = opt(1e-4, "Lagrange multiplier learning rate")
+    slack: float = opt(1e-6, "constraint slack")
+    encoder_lr: float = opt(5e-3, "encoder Adam learning rate")
+    encoder_epochs: int = opt(15, "encoder epochs per rollout")
+    encoder_mini_batches: int = opt(4, "encoder mini-batches per epoch")
+    intrinsic_weight: float = opt(1.0, "weight of the intrinsic reward in the PPO reward")
+
+    def __post_init__(self) -> None:
+        c = "ObjectiveConfig"
+        _require(self.method in METHODS, c, "method", f"unknown method {self.method!r}; known: {', '.join(METHODS)}")
+        _require(self.sigma > 0, c, "sigma", "must be > 0")
+        _require(self.smooth_l1_beta > 0, c, "smooth_l1_beta", "must be > 0")
+        _require(self.lambda_init > 0, c, "lambda_init", "must be > 0 (it is log-parameterised)")
+        _require(self.encoder_epochs > 0, c, "encoder_epochs", "must be > 0")
+        _require(self.encoder_mini_batches > 0, c, "encoder_mini_batches", "must be > 0")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """rsl-rl PPO, with the paper's table as defaults."""
+
+    actor_hidden: tuple[int, ...] = opt((512, 256, 128), "actor MLP hidden sizes (ELU)")
+    critic_hidden: tuple[int, ...] = opt((512, 256, 128), "critic MLP hidden sizes (ELU)")
+    init_noise_std: float = opt(1.0, "initial action noise std")
+    clip_param: float = opt(0.2, "PPO ratio clip")
+    use_clipped_value_loss: bool = opt(True, "clip the value loss (value clip = clip_param)")
+    entropy_coef: float = opt(0.1, "entropy bonus (the paper's table prints 0.1)")
+    value_loss_coef: float = opt(1.0, "value loss scale")
+    learning_rate: float = opt(1e-3, "initial Adam learning rate")
+    schedule: Literal["adaptive", "fixed"] = opt("adaptive", "learning-rate schedule")
+    desired_kl: float = opt(8e-3, "KL target of the adaptive schedule")
+    gamma: float = opt(0.99, "discount")
+    lam: float = opt(0.95, "GAE λ")
+    num_steps_per_env: int = opt(24, "rollout length per env per iteration")
+    num_learning_epochs: int = opt(15, "PPO epochs per iteration")
+    num_mini_batches: int = opt(4, "PPO mini-batches per epoch")
+    max_grad_norm: float = opt(1.0, "gradient clip")
+
+    def __post_init__(self) -> None:
+        c = "PPOConfig"
+        _require(self.num_steps_per_env > 0, c, "num_steps_per_env", "must be > 0")
+        _require(self.num_learning_epochs > 0, c, "num_learning_epochs", "must be > 0")
+        _require(self.num_mini_batches > 0, c, "num_mini_batches", "must be > 0")
+        _require(0 < self.gamma <= 1, c, "gamma", "must be in (0, 1]")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    variant: Literal["full", "intrinsic-only", "termination", "contact-avoidance"] = opt(
+        "full", "the paper's ablation: which extrinsic terms and terminations are on"
+    )
+    iterations: int = opt(1500, "PPO iterations")
+    device: str = opt("auto", "cuda:N, cpu, or auto (CUDA when present, else a small CPU run)")
+    run_dir: str = opt("", "run directory; empty = runs/<method>-<time>")
+    save_interval: int = opt(100, "checkpoint every this many iterations")
+    seed: int = opt(0, "seed of torch, the skill sampler and the reset randomisation")
+    env: EnvConfig = field(default_factory=EnvConfig)
+    skill: SkillConfig = field(default_factory=SkillConfig)
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def __post_init__(self) -> None:
+        c = "TrainConfig"
+        _require(self.variant in VARIANTS, c, "variant", f"unknown variant {self.variant!r}; known: {', '.join(VARIANTS)}")
+        _require(self.iterations >= 0, c, "iterations", "must be >= 0")
+        _require(self.save_interval > 0, c, "save_interval", "must be > 0")
+
+
+# --------------------------------------------------------------------------------------------------
+# Dictionaries, files and the command line
+
+
+def to_dict(cfg: Any) -> dict:
+    """Nested plain-JSON dictionary of a config (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
+def from_dict(cls: type, data: dict, where: str = "") -> Any:
+    """Build ``cls`` from a nested dictionary, rejecting unknown keys by name."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"{where or cls.__name__}: unknown key(s) {sorted(unknown)}")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        value, hint = data[f.name], hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            kwargs[f.name] = from_dict(hint, value, f"{where or cls.__name__}.{f.name}")
+        elif get_origin(hint) is tuple:
+            kwargs[f.name] = tuple(value)
+        else:
+            kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def load(cls: type, path: str | Path) -> Any:
+    """Read a JSON config file (the ``config.json`` a run writes is one)."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"config file not found: {p}")
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"config file {p} is not valid JSON: {e}") from e
+    return from_dict(cls, data, where=str(p))
+
+
+def _leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            out += _leaves(hint, prefix + (f.name,))
+        else:
+            out.append((prefix + (f.name,), f, hint))
+    return out
+
+
+def flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One flag per leaf field of ``cls``; defaults are left unset so a ``--config`` file can supply them."""
+    seen: dict[str, tuple[str, ...]] = {}
+    for path, f, hint in _leaves(cls):
+        name = path[-1]
+        if name in seen:
+            raise TypeError(f"config leaf {'.'.join(path)} collides with {'.'.join(seen[name])}")
+        seen[name] = path
+        default = f.default if f.default is not dataclasses.MISSING else None
+        kw: dict[str, Any] = {"dest": "__".join(path), "default": argparse.SUPPRESS}
+        text = f.metadata.get("help", "")
+        kw["help"] = f"{text} (default: {default})" if text else f"(default: {default})"
+        origin = get_origin(hint)
+        if hint is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        elif origin is Literal:
+            kw["choices"] = get_args(hint)
+        elif origin is tuple:
+            kw["nargs"] = "+"
+            kw["type"] = get_args(hint)[0]
+        elif origin in (types.UnionType, typing.Union):
+            kw["type"] = next(a for a in get_args(hint) if a is not type(None))
+        else:
+            kw["type"] = hint
+        parser.add_argument(flag(name), **kw)
+
+
+def from_args(cls: type, args: argparse.Namespace, base: Any | None = None) -> Any:
+    """Apply the flags that were given on top of ``base`` (or the defaults)."""
+    data = to_dict(base if base is not None else cls())
+    dests = {"__".join(path) for path, _, _ in _leaves(cls)}
+    for key, value in vars(args).items():
+        if key not in dests:
+            continue
+        node = data
+        *parents, leaf = key.split("__")
+        for p in parents:
+            node = node[p]
+        node[leaf] = list(value) if isinstance(value, (list, tuple)) else value
+    return from_dict(cls, data)
