@@ -1,0 +1,1 @@
+"""Constrained skill discovery for legged robots on Newton + Warp + rsl-rl."""

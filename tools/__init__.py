@@ -1,0 +1,1 @@
+"""Tools around the package: USD authoring, profiling, plots."""

@@ -1,0 +1,75 @@
+"""The ``csd`` command line: ``csd scene``, ``csd train`` (and the commands that grow from them).
+
+Training flags are generated from :class:`csd.config.TrainConfig`; ``--config FILE`` (a JSON file
+such as a run's ``config.json``) supplies a base that the flags given on the command line override.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from csd import config as C
+
+
+def _scene(args: argparse.Namespace) -> None:
+    if args.scene_command == "author":
+        from tools.usd_author import author
+
+        for path in author(robot=args.robot, out=args.out):
+            print(f"wrote {path}")
+    else:
+        from csd.scene import Scene, describe
+
+        scene = Scene(C.SceneConfig(robot=args.robot, usd=args.usd or ""), world_count=args.worlds, device=args.device)
+        print(describe(scene))
+
+
+def _train(args: argparse.Namespace) -> None:
+    from train.runner import train
+
+    base = C.load(C.TrainConfig, args.config) if args.config else None
+    cfg = C.from_args(C.TrainConfig, args, base)
+    run_dir = train(cfg, resume=args.resume)
+    print(f"run directory: {run_dir}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="csd", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    scene = sub.add_parser("scene", help="author the robot's USD, or load it into Newton and describe it")
+    scene_sub = scene.add_subparsers(dest="scene_command", required=True)
+    author = scene_sub.add_parser("author", help="write the robot and scene USD from the robot's data")
+    author.add_argument("--robot", default="anymal_c", help="robot name (default: anymal_c)")
+    author.add_argument("--out", default=None, help="output folder (default: robots/)")
+    author.set_defaults(func=_scene)
+    info = scene_sub.add_parser("info", help="load the scene and print bodies, joints, masses, joint order")
+    info.add_argument("--robot", default="anymal_c", help="robot name (default: anymal_c)")
+    info.add_argument("--usd", default=None, help="scene USD (default: the robot's committed scene)")
+    info.add_argument("--worlds", type=int, default=1, help="number of worlds (default: 1)")
+    info.add_argument("--device", default="cpu", help="warp device (default: cpu)")
+    info.set_defaults(func=_scene)
+
+    tr = sub.add_parser("train", help="train a skill-conditioned policy and its encoder")
+    tr.add_argument("--config", default=None, help="JSON config file to start from (flags override it)")
+    tr.add_argument("--resume", default=None, help="checkpoint to resume from")
+    C.add_arguments(tr, C.TrainConfig)
+    tr.set_defaults(func=_train)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"csd: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
