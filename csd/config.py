@@ -57,13 +57,21 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """50 Hz joint-position actions tracked by a 400 Hz PD loop."""
+    """50 Hz joint-position actions tracked by a 400 Hz PD loop.
+
+    Default gains kp = 150 N·m/rad, kd = 5 N·m·s/rad (those of Newton's ANYmal-C walking example).
+    Why: at the nominal stance the knees carry about 18 N·m, so kp = 80 (legged_gym's value, meant
+    for an actuator network) lets them sag 0.23 rad and the base drop to 0.49 m, while kp = 150
+    holds them within 0.12 rad at 0.51 m; the ±0.5 rad action range then spans ±75 N·m, inside the
+    80 N·m drive limit. With the knee's inertia plus armature (≈ 0.07 kg·m²) the loop has
+    ωn ≈ 46 rad/s and damping ratio ≈ 0.77, and ωn·dt ≈ 0.12 ≪ 2 keeps the explicit 400 Hz PD stable.
+    """
 
     action_scale: float = opt(0.5, "joint-position offset [rad] per unit action")
     substeps: int = opt(8, "physics substeps per policy step")
     sim_dt: float = opt(0.0025, "physics substep [s] (400 Hz)")
-    kp: float = opt(80.0, "PD stiffness [N·m/rad]")
-    kd: float = opt(2.0, "PD damping [N·m·s/rad]")
+    kp: float = opt(150.0, "PD stiffness [N·m/rad]")
+    kd: float = opt(5.0, "PD damping [N·m·s/rad]")
     effort_limit: float = opt(80.0, "joint torque clip [N·m] (ANYdrive peak)")
     armature: float = opt(0.06, "joint armature [kg·m²] (reflected rotor inertia)")
 
@@ -94,6 +102,9 @@ class EnvConfig:
     spawn_xy_range: float = opt(0.0, "uniform ± offset of the spawn xy [m]")
     spawn_yaw_range: float = opt(3.141592653589793, "uniform ± spawn yaw [rad]")
     joint_noise: float = opt(0.0, "uniform ± noise on the nominal joint angles at reset [rad]")
+    contact_threshold: float = opt(1.0, "a contact group touches the ground above this normal force [N]")
+    base_height_target: float = opt(0.6, "base height the base_height term pulls towards [m]")
+    air_time_target: float = opt(0.5, "feet air time that scores 0 in feet_air_time [s]")
     reward_terms: tuple[str, ...] = opt(
         (
             "collisions",
@@ -161,9 +172,17 @@ class ObjectiveConfig:
     encoder_epochs: int = opt(15, "encoder epochs per rollout")
     encoder_mini_batches: int = opt(4, "encoder mini-batches per epoch")
     intrinsic_weight: float = opt(1.0, "weight of the intrinsic reward in the PPO reward")
+    norm: Literal["l2", "mean"] = opt(
+        "l2", "constraint norms: full Euclidean (the paper) or per-dimension means (public LSD/METRA code)"
+    )
 
     def __post_init__(self) -> None:
         c = "ObjectiveConfig"
+        _require(self.norm in ("l2", "mean"), c, "norm", f"must be 'l2' or 'mean', got {self.norm!r}")
+        _require(self.lambda_lr > 0, c, "lambda_lr", "must be > 0")
+        _require(self.slack >= 0, c, "slack", "must be >= 0")
+        _require(self.encoder_lr > 0, c, "encoder_lr", "must be > 0")
+        _require(self.intrinsic_weight >= 0, c, "intrinsic_weight", "must be >= 0")
         _require(self.method in METHODS, c, "method", f"unknown method {self.method!r}; known: {', '.join(METHODS)}")
         _require(self.sigma > 0, c, "sigma", "must be > 0")
         _require(self.smooth_l1_beta > 0, c, "smooth_l1_beta", "must be > 0")
@@ -179,6 +198,9 @@ class PPOConfig:
     actor_hidden: tuple[int, ...] = opt((512, 256, 128), "actor MLP hidden sizes (ELU)")
     critic_hidden: tuple[int, ...] = opt((512, 256, 128), "critic MLP hidden sizes (ELU)")
     init_noise_std: float = opt(1.0, "initial action noise std")
+    obs_normalization: bool = opt(
+        True, "running mean/std normalisation of the actor and critic inputs (z is raw, up to the skill radius)"
+    )
     clip_param: float = opt(0.2, "PPO ratio clip")
     use_clipped_value_loss: bool = opt(True, "clip the value loss (value clip = clip_param)")
     entropy_coef: float = opt(0.1, "entropy bonus (the paper's table prints 0.1)")

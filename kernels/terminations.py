@@ -1,0 +1,104 @@
+"""Episode ends: time-outs, base contact, and worlds whose state went non-finite.
+
+``reset_mask`` is ``wp.bool`` so that ``wp.to_torch`` gives a ``torch.bool`` view directly and
+``SolverMuJoCo.reset(state, world_mask)`` takes it as is. ``time_out`` is set only for worlds
+that ran out of time *without* terminating, so rsl-rl bootstraps exactly the truncated episodes.
+"""
+
+import warp as wp
+
+_BASE_GROUP = wp.constant(0)
+
+
+@wp.kernel
+def _compute_terminations(
+    # Model:
+    max_episode_length: wp.int32,
+    terminate_on_base_contact: wp.bool,
+    contact_threshold: wp.float32,
+    # Data in:
+    joint_q_in: wp.array2d(dtype=wp.float32),
+    joint_qd_in: wp.array2d(dtype=wp.float32),
+    contact_force_in: wp.array2d(dtype=wp.float32),
+    # Data in/out:
+    episode_length_inout: wp.array(dtype=wp.int32),
+    non_finite_count_inout: wp.array(dtype=wp.int32),
+    # Data out:
+    done_out: wp.array(dtype=wp.float32),
+    time_out_out: wp.array(dtype=wp.float32),
+    reset_mask_out: wp.array(dtype=wp.bool),
+):
+    w = wp.tid()
+    length = episode_length_inout[w] + 1
+    episode_length_inout[w] = length
+
+    non_finite = int(0)
+    for c in range(joint_q_in.shape[1]):
+        if not wp.isfinite(joint_q_in[w, c]):
+            non_finite += 1
+    for c in range(joint_qd_in.shape[1]):
+        if not wp.isfinite(joint_qd_in[w, c]):
+            non_finite += 1
+    terminated = non_finite > 0
+    if terminated:
+        wp.atomic_add(non_finite_count_inout, 0, 1)
+    if terminate_on_base_contact and contact_force_in[w, _BASE_GROUP] > contact_threshold:
+        terminated = True
+    timed_out = length >= max_episode_length and not terminated
+
+    done = 0.0
+    if terminated or timed_out:
+        done = 1.0
+    time_out = 0.0
+    if timed_out:
+        time_out = 1.0
+    done_out[w] = done
+    time_out_out[w] = time_out
+    reset_mask_out[w] = terminated or timed_out
+
+
+def compute_terminations(
+    joint_q: wp.array2d(dtype=wp.float32),
+    joint_qd: wp.array2d(dtype=wp.float32),
+    contact_force: wp.array2d(dtype=wp.float32),
+    contact_threshold: float,
+    max_episode_length: int,
+    terminate_on_base_contact: bool,
+    episode_length: wp.array(dtype=wp.int32),
+    non_finite_count: wp.array(dtype=wp.int32),
+    done: wp.array(dtype=wp.float32),
+    time_out: wp.array(dtype=wp.float32),
+    reset_mask: wp.array(dtype=wp.bool),
+) -> None:
+    """Advance episode lengths and decide which worlds end this step.
+
+    Args:
+        joint_q: (world_count, 19) float32, Newton joint coordinates [m, -, rad].
+        joint_qd: (world_count, 18) float32, Newton joint velocities [m/s, rad/s].
+        contact_force: (world_count, 17) float32 [N], contact-group forces (column 0 the base).
+        contact_threshold: [N] the base touches the ground above this force.
+        max_episode_length: [policy steps] an episode times out when its length reaches this.
+        terminate_on_base_contact: end the episode when the base touches the ground.
+        episode_length: in/out, (world_count,) int32 [policy steps], incremented.
+        non_finite_count: in/out, (1,) int32, += the number of worlds with a non-finite
+            ``joint_q`` or ``joint_qd`` entry (they terminate).
+        done: out, (world_count,) float32, 1 where the episode ended (terminated or timed out).
+        time_out: out, (world_count,) float32, 1 where it timed out without terminating.
+        reset_mask: out, (world_count,) bool, ``done`` as a mask for the reset kernel.
+    """
+    wp.launch(
+        _compute_terminations,
+        dim=joint_q.shape[0],
+        inputs=[
+            max_episode_length,
+            terminate_on_base_contact,
+            contact_threshold,
+            joint_q,
+            joint_qd,
+            contact_force,
+            episode_length,
+            non_finite_count,
+        ],
+        outputs=[done, time_out, reset_mask],
+        device=joint_q.device,
+    )

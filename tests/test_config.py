@@ -1,0 +1,109 @@
+"""Config dataclasses and the command line generated from them."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import pytest
+
+from csd import config as C
+from train.cli import build_parser
+
+
+def _parse(argv: list[str]) -> C.TrainConfig:
+    args = build_parser().parse_args(["train", *argv])
+    base = C.load(C.TrainConfig, args.config) if args.config else None
+    return C.from_args(C.TrainConfig, args, base)
+
+
+def test_defaults_are_the_papers():
+    cfg = C.TrainConfig()
+    assert cfg.env.episode_length == 300
+    assert cfg.env.control.substeps * cfg.env.control.sim_dt == pytest.approx(0.02)
+    assert cfg.skill.skill_radius == 50.0 and cfg.skill.skill_dim == 2
+    assert cfg.objective.lambda_init == 30.0 and cfg.objective.lambda_lr == 1e-4 and cfg.objective.slack == 1e-6
+    assert cfg.objective.encoder_lr == 5e-3 and cfg.objective.smooth_l1_beta == 5.0
+    assert (cfg.ppo.num_steps_per_env, cfg.ppo.num_learning_epochs, cfg.ppo.num_mini_batches) == (24, 15, 4)
+    assert cfg.ppo.desired_kl == 8e-3 and cfg.ppo.entropy_coef == 0.1
+
+
+def test_flags_are_kebab_case_leaf_names_and_override():
+    cfg = _parse(["--method", "lsd", "--skill-dim", "3", "--num-envs", "64", "--kp", "55.5", "--actor-hidden", "64", "32",
+                  "--no-terminate-on-base-contact", "--seed", "7"])
+    assert cfg.objective.method == "lsd"
+    assert cfg.skill.skill_dim == 3
+    assert cfg.env.num_envs == 64
+    assert cfg.env.control.kp == 55.5
+    assert cfg.ppo.actor_hidden == (64, 32)
+    assert cfg.env.terminate_on_base_contact is False
+    assert cfg.seed == 7
+    # untouched fields keep their defaults
+    assert cfg.ppo.critic_hidden == C.PPOConfig().critic_hidden
+
+
+def test_config_file_is_a_base_that_flags_override(tmp_path):
+    path = tmp_path / "config.json"
+    data = C.to_dict(C.TrainConfig(env=C.EnvConfig(num_envs=32), iterations=5))
+    path.write_text(json.dumps(data))
+    cfg = _parse(["--config", str(path), "--iterations", "9"])
+    assert cfg.env.num_envs == 32 and cfg.iterations == 9
+    assert C.from_dict(C.TrainConfig, C.to_dict(cfg)) == cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class Inner:
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Outer:
+    seed: int = 0
+    inner: Inner = dataclasses.field(default_factory=Inner)
+
+
+def test_leaf_names_are_unique_across_the_tree():
+    parser = argparse.ArgumentParser()
+    C.add_arguments(parser, C.TrainConfig)  # raises on a collision
+
+    with pytest.raises(TypeError, match="inner.seed collides with seed"):
+        C.add_arguments(argparse.ArgumentParser(), Outer)
+
+
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: C.ControlConfig(substeps=0), "ControlConfig.substeps"),
+        (lambda: C.ControlConfig(kp=-1.0), "ControlConfig.kp"),
+        (lambda: C.ControlConfig(kd=-0.1), "ControlConfig.kd"),
+        (lambda: C.EnvConfig(reward_terms=("collisions", "flying"), reward_weights=(1.0, 1.0)), "EnvConfig.reward_terms"),
+        (lambda: C.EnvConfig(reward_weights=(1.0,)), "EnvConfig.reward_weights"),
+        (lambda: C.EnvConfig(num_envs=0), "EnvConfig.num_envs"),
+        (lambda: C.SkillConfig(skill_dim=4), "SkillConfig.skill_dim"),
+        (lambda: C.ObjectiveConfig(method="diayn"), "ObjectiveConfig.method"),
+        (lambda: C.TrainConfig(variant="none"), "TrainConfig.variant"),
+    ],
+)
+def test_bad_values_name_the_field(make, field):
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        make()
+
+
+def test_bad_files_name_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="missing.json"):
+        C.load(C.TrainConfig, tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="bad.json"):
+        C.load(C.TrainConfig, bad)
+    unknown = tmp_path / "unknown.json"
+    unknown.write_text(json.dumps({"env": {"num_worlds": 3}}))
+    with pytest.raises(ValueError, match=r"unknown\.json\.env: unknown key\(s\) \['num_worlds'\]"):
+        C.load(C.TrainConfig, unknown)
+
+
+def test_cli_rejects_unknown_choices(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--method", "diayn"])
+    assert "invalid choice" in capsys.readouterr().err

@@ -1,0 +1,160 @@
+"""The vectorized ANYmal-C env on the CPU device: zero-copy views, shapes, determinism, standing,
+masked resets, skills and bad configuration."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+import warp as wp
+
+from csd.config import ControlConfig, EnvConfig
+from csd.env import AnymalEnv
+from kernels import observations as obs_k
+from kernels import rewards
+
+STATE = obs_k.slices(obs_k.STATE_FIELDS)
+
+
+def _env(num_envs: int = 4, **kw) -> AnymalEnv:
+    return AnymalEnv(EnvConfig(num_envs=num_envs, **kw), skill_dim=2, device="cpu", seed=3)
+
+
+def _rollout(env: AnymalEnv, steps: int, seed: int) -> list[torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    out = []
+    for _ in range(steps):
+        a = torch.rand(env.num_envs, 12, generator=g) * 2 - 1
+        obs, rew, done, extras = env.step(a)
+        out.append(torch.cat([obs["policy"], obs["critic"], obs["state"], rew[:, None], done[:, None],
+                              extras["next_state"]], dim=1).clone())
+    return out
+
+
+@pytest.fixture(scope="module")
+def env() -> AnymalEnv:
+    return _env()
+
+
+def test_views_are_zero_copy(env):
+    obs = env.get_observations()
+    assert obs["policy"].data_ptr() == env._obs[env._parity]["policy"].ptr
+    assert obs["state"].data_ptr() == env._obs[env._parity]["state"].ptr
+    assert env.episode_length_buf.data_ptr() == env._episode_length.ptr
+    assert env._actions_t.data_ptr() == env._actions.ptr
+    # the scene's 2-D views alias Newton's state
+    assert env.scene.joint_q_2d.ptr == env.scene.state.joint_q.ptr
+
+
+def test_observation_shapes_and_groups(env):
+    obs = env.get_observations()
+    assert obs["policy"].shape == (4, obs_k.POLICY_DIM + 2)
+    assert obs["critic"].shape == (4, obs_k.CRITIC_DIM + 2)
+    assert obs["state"].shape == (4, obs_k.STATE_DIM)
+    assert obs["skill"].shape == (4, 2)
+    assert torch.equal(obs["policy"][:, -2:], obs["skill"])
+
+
+def test_random_actions_no_nan_and_deterministic(env):
+    a = _rollout(_env(), 50, seed=0)
+    b = _rollout(_env(), 50, seed=0)
+    for x, y in zip(a, b, strict=True):
+        assert torch.isfinite(x).all()
+        assert torch.equal(x, y)
+    assert int(env.nonfinite_resets) == 0
+
+
+def test_previous_observation_survives_the_next_step(env):
+    first = env.get_observations()
+    kept = first["policy"].clone()
+    env.step(torch.zeros(env.num_envs, 12))
+    assert torch.equal(first["policy"], kept), "the TensorDict rsl-rl holds must not change under it"
+
+
+def test_zero_actions_stand_for_a_whole_episode():
+    env = _env(num_envs=2)
+    heights = []
+    for t in range(env.max_episode_length):
+        _, rew, done, extras = env.step(torch.zeros(2, 12))
+        heights.append(extras["next_state"][:, STATE["base_pos"]][:, 2].clone())
+        if t < env.max_episode_length - 1:
+            assert not done.any(), f"terminated at step {t}"
+    assert done.all() and extras["time_outs"].all(), "the 300th step ends the episode by time-out"
+    h = torch.stack(heights[25:])
+    assert h.min() > 0.45 and h.max() < 0.6
+
+
+def test_reward_terms_are_named_columns_that_sum_to_the_reward(env):
+    _, rew, _, extras = env.step(torch.zeros(env.num_envs, 12))
+    terms = env.reward_terms_t
+    assert terms.shape == (env.num_envs, len(rewards.TERMS))
+    torch.testing.assert_close(terms.sum(1), rew)
+    for name in rewards.TERMS:
+        assert f"/episode_reward/{name}" in extras["log"]
+    assert "/episode/distance_mean" in extras["log"]
+
+
+def test_masked_reset_changes_only_masked_worlds():
+    env = _env(num_envs=4, spawn_xy_range=0.5)
+    for _ in range(5):
+        env.step(torch.rand(4, 12) - 0.5)
+    before = wp.to_torch(env.scene.joint_q_2d).clone()
+    mask = torch.tensor([False, True, False, True])
+    env._reset_mask_t.copy_(mask)
+    env._reset_masked()
+    after = wp.to_torch(env.scene.joint_q_2d)
+    assert torch.equal(after[~mask], before[~mask])
+    assert not torch.equal(after[mask], before[mask])
+    assert torch.all(env.episode_length_buf[mask] == 0)
+    torch.testing.assert_close(after[mask, 2], torch.full((2,), env.cfg.spawn_height))
+
+
+def test_skill_hook_draws_for_reset_worlds_only():
+    env = _env(num_envs=3)
+    calls = []
+
+    def hook(mask: torch.Tensor, z: torch.Tensor) -> None:
+        calls.append(mask.clone())
+        z[mask] = float(len(calls))
+
+    env.set_skill_sampler(hook)
+    assert calls[0].all()
+    assert torch.all(env.get_observations()["skill"] == 1.0)
+    env._reset_mask_t.copy_(torch.tensor([False, True, False]))
+    env._reset_masked()
+    assert torch.equal(env._skill_t[:, 0], torch.tensor([1.0, 2.0, 1.0]))
+
+
+def test_base_contact_termination_is_switchable():
+    # Put the robot on its back, base on the ground: only a switched-on termination ends the episode.
+    for on in (True, False):
+        env = _env(num_envs=1, terminate_on_base_contact=on)
+        q = wp.to_torch(env.scene.joint_q_2d)
+        q[0, 2] = 0.12
+        q[0, 3:7] = torch.tensor([1.0, 0.0, 0.0, 0.0])  # (x, y, z, w): half a turn about x
+        env.scene.reset_worlds(env._reset_mask)
+        ended = False
+        for _ in range(10):
+            _, _, done, extras = env.step(torch.zeros(1, 12))
+            ended |= bool(done.any() and not extras["time_outs"].any())
+        assert ended == on
+
+
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        (lambda: ControlConfig(substeps=0), "substeps"),
+        (lambda: ControlConfig(kp=-1.0), "kp"),
+        (lambda: EnvConfig(reward_terms=("energy", "speed"), reward_weights=(1.0, 1.0)), "reward_terms"),
+    ],
+)
+def test_bad_configuration_is_a_clear_error(bad, field):
+    with pytest.raises(ValueError, match=field):
+        bad()
+
+
+def test_sim_dt_must_match_the_scene():
+    cfg = EnvConfig(num_envs=1, control=dataclasses.replace(ControlConfig(), sim_dt=0.005))
+    with pytest.raises(ValueError, match="sim_dt"):
+        AnymalEnv(cfg)

@@ -1,0 +1,53 @@
+"""PD kernels against the formula in numpy."""
+
+import numpy as np
+import warp as wp
+
+from kernels.pd import action_to_target, pd_torques
+
+W = 7
+DEVICE = "cpu"
+
+
+def _index_maps(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    # A shuffled map catches any kernel that assumes canonical == Newton order.
+    return (7 + rng.permutation(12)).astype(np.int32), (6 + rng.permutation(12)).astype(np.int32)
+
+
+def test_action_to_target_matches_numpy() -> None:
+    rng = np.random.default_rng(0)
+    actions = rng.normal(size=(W, 12)).astype(np.float32)
+    q_nom = rng.uniform(-1, 1, size=12).astype(np.float32)
+    out = wp.zeros((W, 12), dtype=wp.float32, device=DEVICE)
+    action_to_target(wp.array(actions, device=DEVICE), wp.array(q_nom, device=DEVICE), 0.5, out)
+    np.testing.assert_allclose(out.numpy(), q_nom + 0.5 * actions, rtol=1e-6, atol=1e-6)
+
+
+def test_pd_torques_match_numpy_with_clipping() -> None:
+    rng = np.random.default_rng(1)
+    q_index, qd_index = _index_maps(rng)
+    joint_q = rng.normal(size=(W, 19)).astype(np.float32)
+    joint_qd = rng.normal(scale=5.0, size=(W, 18)).astype(np.float32)
+    q_target = rng.normal(size=(W, 12)).astype(np.float32)
+    kp, kd, limit = 80.0, 2.0, 40.0
+    joint_f = wp.array(np.full((W, 18), 123.0, np.float32), device=DEVICE)
+    tau = wp.zeros((W, 12), dtype=wp.float32, device=DEVICE)
+    pd_torques(
+        wp.array(joint_q, device=DEVICE),
+        wp.array(joint_qd, device=DEVICE),
+        wp.array(q_target, device=DEVICE),
+        wp.array(q_index, device=DEVICE),
+        wp.array(qd_index, device=DEVICE),
+        kp,
+        kd,
+        limit,
+        joint_f,
+        tau,
+    )
+    raw = kp * (q_target - joint_q[:, q_index]) - kd * joint_qd[:, qd_index]
+    expected_tau = np.clip(raw, -limit, limit)
+    assert np.any(np.abs(raw) > limit) and np.any(np.abs(raw) < limit), "inputs must exercise both regimes"
+    np.testing.assert_allclose(tau.numpy(), expected_tau, rtol=1e-5, atol=1e-4)
+    expected_f = np.zeros((W, 18), np.float32)
+    expected_f[:, qd_index] = expected_tau
+    np.testing.assert_allclose(joint_f.numpy(), expected_f, rtol=1e-5, atol=1e-4)
