@@ -34,6 +34,13 @@ def _train(args: argparse.Namespace) -> None:
     print(f"run directory: {run_dir}")
 
 
+def _profile(args: argparse.Namespace) -> None:
+    from tools.profile import run
+
+    base = C.load(C.TrainConfig, args.config).env if args.config else C.EnvConfig()
+    run(args.num_envs, args.steps, args.device, args.format, args.out, cfg=base)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="csd", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -56,6 +63,15 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", default=None, help="checkpoint to resume from")
     C.add_arguments(tr, C.TrainConfig)
     tr.set_defaults(func=_train)
+
+    prof = sub.add_parser("profile", help="env throughput vs raw Newton stepping, per stage and per kernel")
+    prof.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096, 16384], help="world counts")
+    prof.add_argument("--steps", type=int, default=50, help="policy steps measured per world count")
+    prof.add_argument("--device", default="cuda:0", help="warp/torch device (default: cuda:0)")
+    prof.add_argument("--format", choices=("table", "json"), default="table")
+    prof.add_argument("--out", default=None, help="also write the report to this file")
+    prof.add_argument("--config", default=None, help="run config.json whose env settings to profile")
+    prof.set_defaults(func=_profile)
     return parser
 
 

@@ -1,0 +1,48 @@
+"""The env on CUDA: the captured physics graph stands the robot, matches the CPU path, and the
+torch views stay zero-copy. Skipped without CUDA."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import warp as wp
+
+from csd.config import EnvConfig
+from csd.env import AnymalEnv
+from kernels import observations as obs_k
+
+pytestmark = [pytest.mark.gpu, pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")]
+STATE = obs_k.slices(obs_k.STATE_FIELDS)
+
+
+def test_graph_is_captured_and_views_are_zero_copy():
+    env = AnymalEnv(EnvConfig(num_envs=64), device="cuda:0")
+    assert env._graph is not None
+    obs = env.get_observations()
+    assert obs["policy"].device.type == "cuda"
+    assert obs["policy"].data_ptr() == env._obs[env._parity]["policy"].ptr
+
+
+def test_zero_actions_stand_for_an_episode_on_cuda():
+    env = AnymalEnv(EnvConfig(num_envs=256), device="cuda:0")
+    a = torch.zeros(env.num_envs, 12, device="cuda:0")
+    ended_early = torch.zeros(env.num_envs, dtype=torch.bool, device="cuda:0")
+    for t in range(env.max_episode_length - 1):
+        _, _, done, extras = env.step(a)
+        ended_early |= done.bool()
+    assert not ended_early.any()
+    z = extras["next_state"][:, STATE["base_pos"]][:, 2]
+    assert z.min() > 0.45 and z.max() < 0.6
+    assert not env.scene.overflowed()
+
+
+def test_cuda_graph_matches_cpu_steps():
+    g = torch.Generator().manual_seed(0)
+    actions = [torch.rand(4, 12, generator=g) - 0.5 for _ in range(10)]
+    out = {}
+    for device in ("cpu", "cuda:0"):
+        env = AnymalEnv(EnvConfig(num_envs=4), device=device)
+        for a in actions:
+            obs, _, _, _ = env.step(a.to(device))
+        out[device] = obs["state"].cpu().clone()
+    torch.testing.assert_close(out["cuda:0"], out["cpu"], atol=2e-3, rtol=1e-3)
