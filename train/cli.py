@@ -77,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import warp as wp
+
+    # Keep stdout for the command's own output (tables, JSON): Warp reports every module load there.
+    wp.config.log_level = wp.LOG_WARNING
     try:
         args.func(args)
     except (ValueError, FileNotFoundError) as e:
