@@ -1,0 +1,36 @@
+"""The `csd` command line: scene authoring and description, and bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from train.cli import main
+
+ROBOTS = Path(__file__).resolve().parent.parent / "robots"
+
+
+def test_scene_author_writes_the_committed_usd(tmp_path, capsys):
+    assert main(["scene", "author", "--out", str(tmp_path)]) == 0
+    written = sorted(p.name for p in tmp_path.iterdir())
+    assert written == ["anymal_c.usda", "anymal_c_scene.usda"]
+    for name in written:
+        assert (tmp_path / name).read_text() == (ROBOTS / name).read_text()
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_scene_info_describes_the_loaded_robot(capsys):
+    assert main(["scene", "info", "--worlds", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "total mass 52.13485 kg" in out
+    assert "2 world(s)" in out
+    assert "LF_HAA" in out and "RH_KFE" in out
+
+
+def test_unknown_robot_and_missing_usd_are_clear_errors(tmp_path, capsys):
+    assert main(["scene", "author", "--robot", "spot", "--out", str(tmp_path)]) == 2
+    assert "spot" in capsys.readouterr().err
+    missing = tmp_path / "nowhere.usda"
+    assert main(["scene", "info", "--usd", str(missing)]) == 2
+    assert "nowhere.usda" in capsys.readouterr().err
+    assert main(["scene", "info", "--worlds", "0"]) == 2
+    assert "world_count" in capsys.readouterr().err
