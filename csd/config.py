@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
 
+from kernels.rewards import TERMS
+
 METHODS = ("ours", "lsd", "metra")
 VARIANTS = ("full", "intrinsic-only", "termination", "contact-avoidance")
 
@@ -106,17 +108,7 @@ class EnvConfig:
     base_height_target: float = opt(0.6, "base height the base_height term pulls towards [m]")
     air_time_target: float = opt(0.5, "feet air time that scores 0 in feet_air_time [s]")
     reward_terms: tuple[str, ...] = opt(
-        (
-            "collisions",
-            "feet_air_time",
-            "joint_vel_limits",
-            "joint_acc",
-            "action_rate",
-            "energy",
-            "nominal_joint_pos",
-            "orientation",
-            "base_height",
-        ),
+        TERMS,
         "extrinsic reward terms that are computed (see kernels/rewards.py)",
     )
     reward_weights: tuple[float, ...] = opt(
@@ -128,8 +120,6 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         c = "EnvConfig"
-        from kernels.rewards import TERMS
-
         _require(self.num_envs > 0, c, "num_envs", f"must be > 0, got {self.num_envs}")
         _require(self.episode_length > 0, c, "episode_length", f"must be > 0, got {self.episode_length}")
         for t in self.reward_terms:
@@ -163,7 +153,9 @@ class ObjectiveConfig:
     """Skill-discovery objective, its Lagrangian constraint and the encoder optimiser."""
 
     method: Literal["ours", "lsd", "metra"] = opt("ours", "skill-discovery objective")
-    sigma: float = opt(1.0, "intrinsic reward scale σ in 1/(1+σe) (ours)")
+    sigma: float = opt(
+        1e-3, "intrinsic reward scale σ in 1/(1+σe) (ours); e = ‖NΔφ−z‖² is O(R²) = O(2500) at the start"
+    )
     smooth_l1_beta: float = opt(5.0, "Smooth L1 β of the encoder loss (ours)")
     lambda_init: float = opt(30.0, "initial Lagrange multiplier")
     lambda_lr: float = opt(1e-4, "Lagrange multiplier learning rate")
