@@ -93,7 +93,9 @@ class AnymalEnv(VecEnv):
         self._reset_count = zeros(W, wp.int32)
         self._origin_xy = zeros((W, 2))
         self._spawn_xy = zeros((W, 2))
-        self._skill = zeros((W, d))
+        # One skill buffer per observation set: a reset's new skill must not reach the TensorDict
+        # rsl-rl still holds for the step that ended the episode.
+        self._skills = [zeros((W, d)) for _ in range(2)]
         self._next_state = zeros((W, obs_k.STATE_DIM))
         self._obs = [
             {
@@ -117,13 +119,13 @@ class AnymalEnv(VecEnv):
         self._reset_mask_t = t(self._reset_mask)
         self._episode_sums_t = t(self._episode_sums)
         self._terms_t = t(self._terms)
-        self._skill_t = t(self._skill)
+        self._skills_t = [t(z) for z in self._skills]
         self._next_state_t = t(self._next_state)
         self._spawn_xy_t = t(self._spawn_xy)
         self.episode_length_buf = t(self._episode_length)
         self._obs_t = [
-            TensorDict({k: t(v) for k, v in bufs.items()} | {"skill": self._skill_t}, batch_size=[W], device=device)
-            for bufs in self._obs
+            TensorDict({k: t(v) for k, v in bufs.items()} | {"skill": z}, batch_size=[W], device=device)
+            for bufs, z in zip(self._obs, self._skills_t, strict=True)
         ]
 
         # Warp work runs on torch's current stream, so torch reads of the views are ordered after it.
@@ -171,6 +173,11 @@ class AnymalEnv(VecEnv):
 
     def _on_stream(self) -> contextlib.AbstractContextManager:
         return wp.ScopedStream(self._stream) if self._stream is not None else contextlib.nullcontext()
+
+    @property
+    def _skill_t(self) -> torch.Tensor:
+        """(num_envs, skill_dim) the skills of the current observation set."""
+        return self._skills_t[self._parity]
 
     @property
     def nonfinite_resets(self) -> torch.Tensor:
@@ -264,8 +271,9 @@ class AnymalEnv(VecEnv):
         self._extras = {"time_outs": self._time_out_t, "log": log, "next_state": self._next_state_t}
 
     def _reset_done(self) -> None:
+        previous, self._parity = self._parity, self._parity ^ 1
+        wp.copy(self._skills[self._parity], self._skills[previous])
         self._reset_masked()
-        self._parity ^= 1
 
     def _reset_masked(self) -> None:
         s, cfg = self.scene, self.cfg
@@ -283,7 +291,7 @@ class AnymalEnv(VecEnv):
         s, bufs = self.scene, self._obs[self._parity]
         obs_k.pack_observations(
             s.joint_q_2d, s.joint_qd_2d, s.joint_q_index, s.joint_qd_index, self._q_nom, self._base_com,
-            self._actions, s.contact_force, self.cfg.contact_threshold, self._origin_xy, self._skill,
+            self._actions, s.contact_force, self.cfg.contact_threshold, self._origin_xy, self._skills[self._parity],
             bufs["policy"], bufs["critic"], bufs["state"], self._projected_gravity, self._base_lin_vel,
             self._base_ang_vel,
         )

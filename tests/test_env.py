@@ -158,3 +158,21 @@ def test_sim_dt_must_match_the_scene():
     cfg = EnvConfig(num_envs=1, control=dataclasses.replace(ControlConfig(), sim_dt=0.005))
     with pytest.raises(ValueError, match="sim_dt"):
         AnymalEnv(cfg)
+
+
+def test_a_reset_does_not_change_the_skill_of_the_step_that_ended():
+    env = _env(num_envs=2)
+    draws = iter(range(1, 100))
+
+    def hook(mask: torch.Tensor, z: torch.Tensor) -> None:
+        z[mask] = float(next(draws))
+
+    env.set_skill_sampler(hook)
+    env.episode_length_buf[1] = env.max_episode_length - 1  # world 1 times out at the next step
+    held = env.get_observations()
+    old = held["skill"].clone()
+    obs, _, done, extras = env.step(torch.zeros(2, 12))
+    assert done.tolist() == [0.0, 1.0] and extras["time_outs"].tolist() == [0.0, 1.0]
+    assert torch.equal(held["skill"], old), "the ended step keeps the skill it was taken under"
+    assert torch.equal(obs["skill"][0], old[0]) and not torch.equal(obs["skill"][1], old[1])
+    assert torch.equal(obs["policy"][:, -2:], obs["skill"])
