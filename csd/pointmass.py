@@ -1,0 +1,157 @@
+"""A batched point mass in torch, with the same env contract as the ANYmal-C env (see docs/ARCHITECTURE.md).
+
+Each world is a point in R^dim that moves with the commanded velocity v = max_speed·clip(a, −1, 1),
+capped at ‖v‖ ≤ max_speed so that no direction is faster than another, for ``dt`` per policy step:
+s′ = s + v·dt. Episodes last ``episode_length`` steps and only end by time-out. The only extrinsic
+reward is a small action penalty, −action_penalty·‖clip(a)‖² per step (at most 0.2 at the defaults):
+against LSD's raw reward Δφᵀz (up to max_speed·dt·R = 75 per step at the defaults and R = 50) it is a
+regulariser, not a task. For Ours (reward ≤ 1) it is what makes the agent prefer the slowest motion
+that matches z, as the paper's extrinsic regularisers do on the robot.
+
+It is small enough to train on a CPU in a minute, which is what the learning tests use it for.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+SkillHook = Callable[[torch.Tensor, torch.Tensor], None]
+
+
+class PointMassEnv(VecEnv):
+    """N point masses. Observation groups (all float32, batch N):
+
+    * ``policy``: last velocity / max_speed (dim) ⊕ z (d)
+    * ``critic``: last velocity / max_speed (dim), elapsed fraction of the episode (1) ⊕ z (d)
+    * ``state``: position [m] (dim), what φ sees; ``state_slices["pos"]`` selects it
+    * ``skill``: z (d)
+
+    Every call returns fresh tensors, so an observation rsl-rl still holds is never overwritten.
+
+    Args:
+        num_envs: N, the number of worlds.
+        episode_length: policy steps per episode.
+        skill_dim: d, the width of z.
+        dim: the dimension of the space the point moves in.
+        max_speed: the velocity cap [m/s].
+        dt: policy step [s].
+        action_penalty: weight of −‖clip(a)‖² in the extrinsic reward [1/step].
+        device: torch device.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        episode_length: int = 50,
+        skill_dim: int = 2,
+        dim: int = 2,
+        max_speed: float = 15.0,
+        dt: float = 0.1,
+        action_penalty: float = 0.1,
+        device: str = "cpu",
+    ) -> None:
+        if num_envs <= 0:
+            raise ValueError(f"PointMassEnv.num_envs must be > 0, got {num_envs}")
+        if episode_length <= 0:
+            raise ValueError(f"PointMassEnv.episode_length must be > 0, got {episode_length}")
+        if max_speed <= 0 or dt <= 0:
+            raise ValueError(f"PointMassEnv.max_speed and dt must be > 0, got {max_speed} and {dt}")
+        self.num_envs = num_envs
+        self.num_actions = dim
+        self.max_episode_length = episode_length
+        self.device = device
+        self.skill_dim = skill_dim
+        self.dim = dim
+        self.max_speed = max_speed
+        self.dt = dt
+        self.action_penalty = action_penalty
+        self.cfg = {
+            "num_envs": num_envs, "episode_length": episode_length, "skill_dim": skill_dim, "dim": dim,
+            "max_speed": max_speed, "dt": dt, "action_penalty": action_penalty,
+        }
+        self.state_slices = {"pos": slice(0, dim)}
+        self.pos = torch.zeros(num_envs, dim, device=device)
+        self.start_pos = torch.zeros(num_envs, dim, device=device)
+        self.vel = torch.zeros(num_envs, dim, device=device)
+        self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
+        self.skill = torch.zeros(num_envs, skill_dim, device=device)
+        self._skill_hook: SkillHook | None = None
+
+    def set_skill_sampler(self, fn: SkillHook) -> None:
+        """Install the skill hook; it draws for every world now and for the reset worlds after each step."""
+        self._skill_hook = fn
+        fn(torch.ones(self.num_envs, dtype=torch.bool, device=self.device), self.skill)
+
+    def reset(self) -> TensorDict:
+        """Reset every world to the origin and draw new skills."""
+        self._reset(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+        return self.get_observations()
+
+    def get_observations(self) -> TensorDict:
+        z = self.skill.clone()
+        vel = self.vel / self.max_speed
+        progress = (self.episode_length_buf.float() / self.max_episode_length)[:, None]
+        return TensorDict(
+            {
+                "policy": torch.cat((vel, z), dim=1),
+                "critic": torch.cat((vel, progress, z), dim=1),
+                "state": self.pos.clone(),
+                "skill": z,
+            },
+            batch_size=[self.num_envs],
+            device=self.device,
+        )
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        a = actions.clamp(-1.0, 1.0)
+        v = self.max_speed * a
+        speed = torch.linalg.norm(v, dim=1, keepdim=True)
+        v = v * torch.clamp(self.max_speed / speed.clamp_min(1e-12), max=1.0)
+        self.pos = self.pos + v * self.dt
+        self.vel = v
+        self.episode_length_buf = self.episode_length_buf + 1
+        reward = -self.action_penalty * a.square().sum(dim=1)
+        time_out = self.episode_length_buf >= self.max_episode_length
+        done = time_out.float()
+        count = done.sum().clamp(min=1.0)
+        distance = torch.linalg.norm(self.pos - self.start_pos, dim=1) * done
+        extras = {
+            "time_outs": done.clone(),
+            "next_state": self.pos.clone(),
+            "log": {"/episode/distance_mean": distance.sum() / count, "/episode/distance_max": distance.max()},
+        }
+        self._reset(time_out)
+        return self.get_observations(), reward, done, extras
+
+    def _reset(self, mask: torch.Tensor) -> None:
+        keep = (~mask)[:, None].float()
+        self.pos = self.pos * keep
+        self.start_pos = self.start_pos * keep
+        self.vel = self.vel * keep
+        self.episode_length_buf = torch.where(mask, 0, self.episode_length_buf)
+        if self._skill_hook is not None:
+            self._skill_hook(mask, self.skill)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Everything a step depends on, so a resumed run continues exactly."""
+        return {
+            "pos": self.pos.clone(), "start_pos": self.start_pos.clone(), "vel": self.vel.clone(),
+            "episode_length_buf": self.episode_length_buf.clone(), "skill": self.skill.clone(),
+        }
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        for name in ("pos", "start_pos", "vel", "episode_length_buf", "skill"):
+            current = getattr(self, name)
+            if state[name].shape != current.shape:
+                raise ValueError(
+                    f"PointMassEnv state {name!r} has shape {tuple(state[name].shape)}, this env {tuple(current.shape)}"
+                )
+        self.pos = state["pos"].to(self.device).clone()
+        self.start_pos = state["start_pos"].to(self.device).clone()
+        self.vel = state["vel"].to(self.device).clone()
+        self.episode_length_buf = state["episode_length_buf"].to(self.device).clone()
+        self.skill.copy_(state["skill"])

@@ -1,0 +1,218 @@
+"""The runner on the point mass: run directory, checkpoints, exact resume, refusals, the PPO hook, gloo."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import socket
+from pathlib import Path
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from csd import config as C
+from csd.pointmass import PointMassEnv
+from csd.skills import SkillSampler
+from train.runner import SkillRunner, train, variant_env
+
+EPISODE = 10
+ENVS = 16
+
+
+def _cfg(run_dir: Path, iterations: int = 4, **objective) -> C.TrainConfig:
+    return C.TrainConfig(
+        iterations=iterations,
+        device="cpu",
+        run_dir=str(run_dir),
+        save_interval=2,
+        seed=3,
+        skill=C.SkillConfig(encoder_hidden=(16, 16)),
+        objective=C.ObjectiveConfig(encoder_epochs=2, encoder_mini_batches=2, **objective),
+        ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=EPISODE, num_learning_epochs=2,
+                        num_mini_batches=2),
+    )
+
+
+def _env(skill_dim: int = 2) -> PointMassEnv:
+    return PointMassEnv(ENVS, episode_length=EPISODE, skill_dim=skill_dim)
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    saved = torch.load(path, weights_only=False)
+    out = {}
+    for key in ("actor_state_dict", "critic_state_dict", "encoder_state_dict", "lagrange_state_dict"):
+        out |= {f"{key}.{k}": v for k, v in saved[key].items()}
+    return out
+
+
+def test_run_directory_holds_config_git_checkpoints_and_events(tmp_path):
+    run = train(_cfg(tmp_path / "run", iterations=3), env=_env())
+    assert run == tmp_path / "run"
+    assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_2.pt", "model_3.pt"]
+    assert C.load(C.TrainConfig, run / "config.json") == dataclasses.replace(
+        _cfg(tmp_path / "run", iterations=3), env=variant_env(C.EnvConfig(), "full")
+    )
+    git = json.loads((run / "git.json").read_text())
+    assert set(git) == {"revision", "dirty"}
+    assert list(run.glob("events.out.tfevents.*"))
+    saved = torch.load(run / "model_3.pt", weights_only=False)
+    assert saved["iter"] == 3 and saved["csd"]["method"] == "ours"
+
+
+def test_resume_continues_exactly(tmp_path):
+    straight = train(_cfg(tmp_path / "a"), env=_env())
+    first = train(_cfg(tmp_path / "b", iterations=2), env=_env())
+    resumed = train(_cfg(tmp_path / "b"), resume=str(first / "model_2.pt"), env=_env())
+    a, b = _weights(straight / "model_4.pt"), _weights(resumed / "model_4.pt")
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    # ... and training did move the weights, so the equality is not trivial.
+    start = _weights(first / "model_2.pt")
+    assert any(not torch.equal(start[k], a[k]) for k in a)
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    "change, skill_dim, name",
+    [
+        ({"objective": C.ObjectiveConfig(method="lsd", encoder_epochs=2, encoder_mini_batches=2)}, 2, "method"),
+        ({"skill": C.SkillConfig(skill_dim=3, encoder_hidden=(16, 16))}, 3, "skill_dim"),
+        ({"skill": C.SkillConfig(encoder_hidden=(8, 8))}, 2, "encoder_hidden"),
+    ],
+)
+def test_mismatched_checkpoint_is_refused_by_name_and_nothing_is_overwritten(tmp_path, change, skill_dim, name):
+    run = train(_cfg(tmp_path / "run", iterations=2), env=_env())
+    before = _snapshot(run)
+    other = dataclasses.replace(_cfg(tmp_path / "run", iterations=4), **change)
+    with pytest.raises(ValueError, match=name):
+        train(other, resume=str(run / "model_2.pt"), env=_env(skill_dim))
+    assert _snapshot(run) == before
+
+
+def test_fresh_run_into_a_directory_with_checkpoints_is_refused(tmp_path):
+    run = train(_cfg(tmp_path / "run", iterations=2), env=_env())
+    before = _snapshot(run)
+    with pytest.raises(ValueError, match="already holds checkpoints"):
+        train(_cfg(tmp_path / "run", iterations=2), env=_env())
+    assert _snapshot(run) == before
+
+
+def test_missing_and_foreign_checkpoints_are_refused(tmp_path):
+    with pytest.raises(FileNotFoundError, match="checkpoint not found"):
+        train(_cfg(tmp_path / "run"), resume=str(tmp_path / "nope.pt"), env=_env())
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"actor_state_dict": {}}, foreign)
+    with pytest.raises(ValueError, match="not a csd checkpoint"):
+        train(_cfg(tmp_path / "run"), resume=str(foreign), env=_env())
+
+
+class _PoisonedEnv(PointMassEnv):
+    """Reports a non-finite successor state from the third step on."""
+
+    def step(self, actions):
+        obs, reward, done, extras = super().step(actions)
+        if int(self.episode_length_buf.max()) >= 3 or bool(done.any()):
+            extras["next_state"] = extras["next_state"] + float("nan")
+        return obs, reward, done, extras
+
+
+def test_non_finite_loss_raises_and_writes_no_checkpoint(tmp_path):
+    cfg = dataclasses.replace(_cfg(tmp_path / "run"), save_interval=1)
+    with pytest.raises(FloatingPointError, match="not finite|nan"):
+        train(cfg, env=_PoisonedEnv(ENVS, episode_length=EPISODE))
+    assert not list((tmp_path / "run").glob("model_*.pt"))
+
+
+class _InterruptedEnv(PointMassEnv):
+    """Ctrl-C during the third rollout."""
+
+    steps = 0
+
+    def step(self, actions):
+        self.steps += 1
+        if self.steps == 2 * EPISODE + 5:
+            raise KeyboardInterrupt
+        return super().step(actions)
+
+
+def test_ctrl_c_writes_a_final_checkpoint(tmp_path):
+    cfg = dataclasses.replace(_cfg(tmp_path / "run"), save_interval=100)
+    run = train(cfg, env=_InterruptedEnv(ENVS, episode_length=EPISODE))
+    saved = torch.load(run / "model_2.pt", weights_only=False)
+    assert saved["iter"] == 2
+
+
+def test_variants_derive_the_papers_ablations():
+    env = C.EnvConfig()
+    full = variant_env(env, "full")
+    assert full.reward_terms == env.reward_terms and full.terminate_on_base_contact
+    bare = variant_env(env, "intrinsic-only")
+    assert bare.reward_terms == () and not bare.terminate_on_base_contact
+    term = variant_env(env, "termination")
+    assert term.reward_terms == () and term.terminate_on_base_contact
+    contact = variant_env(env, "contact-avoidance")
+    assert contact.reward_terms == ("collisions",) and contact.terminate_on_base_contact
+    assert contact.reward_weights == (dict(zip(env.reward_terms, env.reward_weights))["collisions"],)
+    assert variant_env(variant_env(env, "contact-avoidance"), "contact-avoidance") == contact
+    with pytest.raises(ValueError, match="variant"):
+        variant_env(env, "everything")
+
+
+def test_process_env_step_adds_the_intrinsic_reward_and_keeps_the_successor(tmp_path):
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(_cfg(tmp_path), objective=C.ObjectiveConfig(intrinsic_weight=2.5))
+    env = _env()
+    env.set_skill_sampler(SkillSampler(2, 50.0, 0, "cpu"))
+    runner = SkillRunner(env, cfg, None, "cpu")
+    alg = runner.alg
+    with torch.inference_mode():
+        obs = env.get_observations()
+        actions = alg.act(obs)
+        state, skill = obs["state"].clone(), obs["skill"].clone()
+        obs, reward, done, extras = env.step(actions)
+        alg.process_env_step(obs, reward, done, extras)
+        dphi = alg.encoder(extras["next_state"]) - alg.encoder(state)
+        expected = 2.5 * alg.objective.intrinsic_reward(dphi, skill) + reward
+    torch.testing.assert_close(alg.storage.rewards[0, :, 0], expected)
+    torch.testing.assert_close(alg.next_states[0], extras["next_state"])
+    torch.testing.assert_close(alg.storage.observations["state"][0], state)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _rank_main(rank: int, port: int, folder: str) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE="2", RANK=str(rank),
+                      LOCAL_RANK=str(rank))
+    torch.manual_seed(100 + rank)  # different initial weights: the broadcast must align them
+    cfg = _cfg(Path(folder) / "run", iterations=2)
+    env = _env()
+    sampler = SkillSampler(2, 50.0, seed=rank, device="cpu")
+    env.set_skill_sampler(sampler)
+    runner = SkillRunner(env, cfg, Path(folder) / "run", "cpu", sampler)
+    runner.learn(2)
+    alg = runner.alg
+    torch.save({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "encoder": alg.encoder.state_dict(),
+                "log_lambda": alg.lagrange.log_lambda.detach().clone(), "skills": env.skill.clone()},
+               Path(folder) / f"rank{rank}.pt")
+    torch.distributed.destroy_process_group()
+
+
+def test_two_gloo_ranks_stay_in_sync_and_only_rank_0_writes(tmp_path):
+    mp.spawn(_rank_main, args=(_free_port(), str(tmp_path)), nprocs=2, join=True)
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in (0, 1))
+    for group in ("actor", "critic", "encoder"):
+        for key in r0[group]:
+            torch.testing.assert_close(r0[group][key], r1[group][key], msg=f"{group}.{key}")
+    torch.testing.assert_close(r0["log_lambda"], r1["log_lambda"])
+    assert not torch.equal(r0["skills"], r1["skills"]), "each rank must draw its own skills"
+    assert sorted(p.name for p in (tmp_path / "run").glob("model_*.pt")) == ["model_2.pt"]

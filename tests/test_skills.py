@@ -1,0 +1,107 @@
+"""Skill sampling: uniform by area (disc) and by volume (ball), and the env hook."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from csd.skills import SkillSampler, sample_skills
+
+R = 50.0
+COUNT = 200_000
+# Kolmogorov–Smirnov bound: the 1e-3 critical value for n = 2e5 is 1.95/√n ≈ 0.0044. A sampler that
+# draws r = R·u has sup |u − u²| = 0.25 against the disc CDF, far outside it.
+KS_BOUND = 0.006
+
+
+def _ks(samples: np.ndarray, cdf) -> float:
+    x = np.sort(samples)
+    n = len(x)
+    f = cdf(x)
+    return float(max(np.max(np.arange(1, n + 1) / n - f), np.max(f - np.arange(n) / n)))
+
+
+def _draw(skill_dim: int, seed: int = 0) -> np.ndarray:
+    g = torch.Generator().manual_seed(seed)
+    return sample_skills(COUNT, skill_dim, R, g, "cpu").numpy().astype(np.float64)
+
+
+@pytest.mark.parametrize("skill_dim", [2, 3])
+def test_radius_cdf_is_uniform_by_area_or_volume(skill_dim):
+    z = _draw(skill_dim)
+    r = np.linalg.norm(z, axis=1)
+    assert r.max() <= R * (1 + 1e-6)
+    assert _ks(r, lambda x: (x / R) ** skill_dim) < KS_BOUND
+
+
+def test_ks_margin_rejects_a_radius_uniform_sampler():
+    u = np.random.default_rng(0).random(COUNT)
+    assert _ks(R * u, lambda x: (x / R) ** 2) > 10 * KS_BOUND
+
+
+def test_disc_angle_is_uniform():
+    z = _draw(2, seed=1)
+    angle = np.arctan2(z[:, 1], z[:, 0])
+    assert _ks(angle, lambda x: (x + math.pi) / (2 * math.pi)) < KS_BOUND
+
+
+def test_ball_direction_is_uniform_on_the_sphere():
+    z = _draw(3, seed=2)
+    unit = z / np.linalg.norm(z, axis=1, keepdims=True)
+    # Uniform on S²: the cosine of the polar angle is U(-1, 1) (Archimedes) and the azimuth is U(-π, π).
+    assert _ks(unit[:, 2], lambda x: (x + 1) / 2) < KS_BOUND
+    azimuth = np.arctan2(unit[:, 1], unit[:, 0])
+    assert _ks(azimuth, lambda x: (x + math.pi) / (2 * math.pi)) < KS_BOUND
+
+
+def test_sampler_writes_only_masked_worlds_in_place_and_is_seeded():
+    z = torch.full((6, 2), 7.0)
+    buffer = z.data_ptr()
+    mask = torch.tensor([True, False, True, False, False, True])
+    SkillSampler(2, R, seed=3, device="cpu")(mask, z)
+    assert z.data_ptr() == buffer
+    assert torch.all(z[~mask] == 7.0)
+    assert torch.all(torch.linalg.norm(z[mask], dim=1) <= R)
+    assert not torch.any(z[mask] == 7.0)
+    again = torch.full((6, 2), 7.0)
+    SkillSampler(2, R, seed=3, device="cpu")(mask, again)
+    assert torch.equal(z, again)
+    other = torch.full((6, 2), 7.0)
+    SkillSampler(2, R, seed=4, device="cpu")(mask, other)
+    assert not torch.equal(z, other)
+
+
+def test_sampler_state_round_trip_repeats_the_stream():
+    a = SkillSampler(3, R, seed=0, device="cpu")
+    state = a.state_dict()
+    first = torch.zeros(5, 3)
+    a(torch.ones(5, dtype=torch.bool), first)
+    b = SkillSampler(3, R, seed=99, device="cpu")
+    b.load_state_dict(state)
+    second = torch.zeros(5, 3)
+    b(torch.ones(5, dtype=torch.bool), second)
+    assert torch.equal(first, second)
+
+
+@pytest.mark.parametrize("skill_dim", [1, 4])
+def test_skill_dim_outside_2_3_is_refused(skill_dim):
+    with pytest.raises(ValueError, match="skill_dim"):
+        SkillSampler(skill_dim, R, seed=0, device="cpu")
+    with pytest.raises(ValueError, match="skill_dim"):
+        sample_skills(4, skill_dim, R, torch.Generator(), "cpu")
+
+
+def test_wrong_buffer_shape_is_refused():
+    with pytest.raises(ValueError, match="shape"):
+        SkillSampler(2, R, seed=0, device="cpu")(torch.ones(4, dtype=torch.bool), torch.zeros(4, 3))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.gpu
+def test_sampler_runs_on_cuda():
+    z = torch.zeros(8, 2, device="cuda")
+    SkillSampler(2, R, seed=0, device="cuda")(torch.ones(8, dtype=torch.bool, device="cuda"), z)
+    assert torch.all(torch.linalg.norm(z, dim=1) <= R)

@@ -1,0 +1,375 @@
+"""The training runner: an rsl-rl ``OnPolicyRunner`` around :class:`csd.ppo.SkillPPO`, and :func:`train`.
+
+A run directory holds ``config.json`` (the resolved :class:`csd.config.TrainConfig`, loadable with
+``csd.config.load``), ``git.json`` (revision and dirty flag), TensorBoard event files and checkpoints
+``model_<k>.pt`` after k completed iterations. ``TrainConfig.iterations`` is the total: a resumed run
+carries on until it is reached.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import time
+from datetime import datetime
+from pathlib import Path
+
+import torch
+from rsl_rl.env import VecEnv
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils import check_nan
+from tqdm import tqdm
+
+from csd.config import EnvConfig, TrainConfig, to_dict
+from csd.ppo import SkillPPO, rsl_rl_cfg
+from csd.skills import SkillSampler
+
+QUICK_CPU_NUM_ENVS = 16
+QUICK_CPU_ITERATIONS = 10
+_REPO = Path(__file__).resolve().parents[1]
+
+
+def variant_env(env: EnvConfig, variant: str) -> EnvConfig:
+    """The env of one of the paper's ablations (appendix), derived from ``env``.
+
+    * ``full``: every configured extrinsic term, termination on base contact;
+    * ``intrinsic-only``: no extrinsic terms, no termination;
+    * ``termination``: no extrinsic terms, termination on base contact;
+    * ``contact-avoidance``: termination and the ``collisions`` term alone (its configured weight, else
+      the default).
+    """
+    if variant == "full":
+        return dataclasses.replace(env, terminate_on_base_contact=True)
+    if variant == "intrinsic-only":
+        return dataclasses.replace(env, reward_terms=(), reward_weights=(), terminate_on_base_contact=False)
+    if variant == "termination":
+        return dataclasses.replace(env, reward_terms=(), reward_weights=(), terminate_on_base_contact=True)
+    if variant == "contact-avoidance":
+        weights = dict(zip(env.reward_terms, env.reward_weights))
+        if "collisions" not in weights:
+            default = EnvConfig()
+            weights = dict(zip(default.reward_terms, default.reward_weights))
+        return dataclasses.replace(
+            env, reward_terms=("collisions",), reward_weights=(weights["collisions"],), terminate_on_base_contact=True
+        )
+    raise ValueError(f"TrainConfig.variant: unknown variant {variant!r}")
+
+
+def git_revision(repo: Path = _REPO) -> dict:
+    """``{"revision": HEAD or "unknown", "dirty": bool | None}`` of the source tree (read-only git calls)."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True)
+        status = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return {"revision": "unknown", "dirty": None}
+    return {"revision": head.stdout.strip(), "dirty": bool(status.stdout.strip())}
+
+
+class _EpisodeStats:
+    """Per-iteration reduction of ``extras["log"]``, on the device until read.
+
+    Scalar entries are the env's means over the worlds whose episode ended at that step (0 where none
+    did), so they are averaged weighted by the number of such worlds; ``*_max`` entries keep the max;
+    tensor entries are averaged over their elements.
+    """
+
+    def __init__(self) -> None:
+        self._sums: dict[str, torch.Tensor] = {}
+        self._counts: dict[str, torch.Tensor] = {}
+
+    def add(self, log: dict, dones: torch.Tensor) -> None:
+        finished = (dones > 0).sum().float()
+        for key, value in log.items():
+            value = torch.as_tensor(value, dtype=torch.float32, device=dones.device)
+            if key.endswith("_max"):
+                total = torch.where(finished > 0, value.max(), torch.tensor(-math.inf, device=dones.device))
+                previous = self._sums.get(key)
+                self._sums[key] = total if previous is None else torch.maximum(previous, total)
+                count = finished
+            elif value.ndim == 0:
+                self._sums[key] = self._sums.get(key, 0.0) + value * finished
+                count = finished
+            else:
+                self._sums[key] = self._sums.get(key, 0.0) + value.sum()
+                count = torch.tensor(float(value.numel()), device=dones.device)
+            self._counts[key] = self._counts.get(key, 0.0) + count
+
+    def means(self) -> dict[str, float]:
+        out = {}
+        for key, total in self._sums.items():
+            count = float(self._counts[key])
+            if count > 0:
+                out[key.lstrip("/")] = float(total) if key.endswith("_max") else float(total) / count
+        return out
+
+
+class SkillRunner(OnPolicyRunner):
+    """OnPolicyRunner for :class:`SkillPPO`: tqdm, TensorBoard, csd checkpoints, gloo on CPU.
+
+    Args:
+        env: an env that honours the skill contract (docs/ARCHITECTURE.md).
+        cfg: the (resolved) training config.
+        run_dir: where TensorBoard and checkpoints go; ``None`` writes nothing (non-zero ranks, evaluation).
+        device: torch device of the learner.
+        skill_sampler: the env's skill hook; its generator travels with checkpoints.
+    """
+
+    alg: SkillPPO
+
+    def __init__(
+        self, env: VecEnv, cfg: TrainConfig, run_dir: Path | None, device: str, skill_sampler: SkillSampler | None = None
+    ) -> None:
+        self.train_config = cfg
+        self.skill_sampler = skill_sampler
+        self.owns_process_group = False
+        super().__init__(env, rsl_rl_cfg(cfg, int(env.max_episode_length)), log_dir=None, device=device)
+        self.run_dir = run_dir if self.gpu_global_rank == 0 else None
+
+    def _configure_multi_gpu(self) -> None:
+        """rsl-rl's multi-GPU setup from torchrun's variables, with gloo when the device is the CPU."""
+        self.gpu_world_size = int(os.getenv("WORLD_SIZE", "1"))
+        self.is_distributed = self.gpu_world_size > 1
+        self.gpu_local_rank = int(os.getenv("LOCAL_RANK", "0")) if self.is_distributed else 0
+        self.gpu_global_rank = int(os.getenv("RANK", "0")) if self.is_distributed else 0
+        if not self.is_distributed:
+            self.cfg["multi_gpu"] = None
+            return
+        if not 0 <= self.gpu_global_rank < self.gpu_world_size:
+            raise ValueError(f"RANK={self.gpu_global_rank} is outside WORLD_SIZE={self.gpu_world_size}")
+        self.cfg["multi_gpu"] = {
+            "global_rank": self.gpu_global_rank,
+            "local_rank": self.gpu_local_rank,
+            "world_size": self.gpu_world_size,
+        }
+        on_cuda = torch.device(self.device).type == "cuda"
+        if on_cuda and torch.device(self.device) != torch.device(f"cuda:{self.gpu_local_rank}"):
+            raise ValueError(f"device {self.device!r} does not match LOCAL_RANK={self.gpu_local_rank} (expected cuda:{self.gpu_local_rank})")
+        if not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(
+                backend="nccl" if on_cuda else "gloo", rank=self.gpu_global_rank, world_size=self.gpu_world_size
+            )
+            self.owns_process_group = True
+        if on_cuda:
+            torch.cuda.set_device(self.gpu_local_rank)
+
+    # ----------------------------------------------------------------------------------------------
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+        """Run ``num_learning_iterations`` more iterations; Ctrl-C checkpoints and returns."""
+        if init_at_random_ep_len:
+            self.env.episode_length_buf = torch.randint_like(self.env.episode_length_buf, high=int(self.env.max_episode_length))
+        obs = self.env.get_observations().to(self.device)
+        self.alg.train_mode()
+        if self.is_distributed:
+            self.alg.broadcast_parameters()
+        writer = None
+        if self.run_dir is not None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(log_dir=str(self.run_dir), flush_secs=10)
+        start = self.current_learning_iteration
+        end = start + num_learning_iterations
+        steps = self.cfg["num_steps_per_env"]
+        frames = steps * self.env.num_envs * self.gpu_world_size
+        save_interval = self.cfg["save_interval"]
+        bar = tqdm(total=end, initial=start, desc=self.train_config.objective.method, unit="it",
+                   disable=self.gpu_global_rank != 0, dynamic_ncols=True)
+        try:
+            for it in range(start, end):
+                t0 = time.perf_counter()
+                episodes = _EpisodeStats()
+                with torch.inference_mode():
+                    for _ in range(steps):
+                        actions = self.alg.act(obs)
+                        obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
+                        if self.cfg.get("check_for_nan", True):
+                            check_nan(obs, rewards, dones)
+                        obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
+                        self.alg.process_env_step(obs, rewards, dones, extras)
+                        episodes.add(extras.get("log", {}), dones)
+                    t1 = time.perf_counter()
+                    self.alg.compute_returns(obs)
+                loss_dict = self.alg.update()
+                t2 = time.perf_counter()
+                self.current_learning_iteration = it + 1
+                episode_means = episodes.means()
+                sps = frames / (t2 - t0)
+                if writer is not None:
+                    self._write_scalars(writer, it, loss_dict, episode_means, sps, t1 - t0, t2 - t1)
+                postfix = {"sps": f"{sps:.0f}", "r_int": f"{loss_dict['intrinsic_reward']:.3g}",
+                           "r_ext": f"{loss_dict['extrinsic_reward']:.3g}"}
+                if "episode/distance_mean" in episode_means:
+                    postfix["dist"] = f"{episode_means['episode/distance_mean']:.2f}"
+                bar.set_postfix(postfix, refresh=False)
+                bar.update(1)
+                if self.run_dir is not None and self.current_learning_iteration % save_interval == 0:
+                    self.save(self.checkpoint_path(self.current_learning_iteration))
+            if self.run_dir is not None and self.current_learning_iteration % save_interval != 0:
+                self.save(self.checkpoint_path(self.current_learning_iteration))
+        except KeyboardInterrupt:
+            if self.run_dir is not None:
+                path = self.checkpoint_path(self.current_learning_iteration)
+                self.save(path)
+                bar.write(f"interrupted after {self.current_learning_iteration} iterations; checkpoint {path}")
+        finally:
+            bar.close()
+            if writer is not None:
+                writer.close()
+
+    def _write_scalars(self, writer, it: int, loss_dict: dict, episode_means: dict, sps: float,
+                       collect_s: float, learn_s: float) -> None:
+        skill_keys = ("intrinsic_reward", "extrinsic_reward", "encoder", "encoder_objective", "constraint",
+                      "constraint_violation", "skill_error", "lambda")
+        for key, value in loss_dict.items():
+            writer.add_scalar(f"{'Skill' if key in skill_keys else 'Loss'}/{key}", value, it)
+        writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, it)
+        writer.add_scalar("Policy/mean_std", self.alg.get_policy().output_std.mean().item(), it)
+        writer.add_scalar("Perf/steps_per_s", sps, it)
+        writer.add_scalar("Perf/collection_time", collect_s, it)
+        writer.add_scalar("Perf/learning_time", learn_s, it)
+        for key, value in episode_means.items():
+            writer.add_scalar(key, value, it)
+
+    # ----------------------------------------------------------------------------------------------
+    # Checkpoints
+
+    def checkpoint_path(self, iteration: int) -> Path:
+        if self.run_dir is None:
+            raise ValueError("this runner has no run directory to checkpoint into")
+        return self.run_dir / f"model_{iteration}.pt"
+
+    def signature(self) -> dict:
+        """What a checkpoint must share with this run to be resumed or evaluated by it."""
+        obs = self.alg.storage.observations
+        c = self.train_config
+        return {
+            "method": c.objective.method,
+            "skill_dim": c.skill.skill_dim,
+            "state_dim": int(obs["state"].shape[-1]),
+            "policy_dim": int(obs["policy"].shape[-1]),
+            "critic_dim": int(obs["critic"].shape[-1]),
+            "num_actions": int(self.env.num_actions),
+            "actor_hidden": list(c.ppo.actor_hidden),
+            "critic_hidden": list(c.ppo.critic_hidden),
+            "encoder_hidden": list(c.skill.encoder_hidden),
+            "obs_normalization": c.ppo.obs_normalization,
+        }
+
+    def save(self, path: str | Path, infos: dict | None = None) -> None:
+        """Write a checkpoint atomically (a crash mid-write leaves the previous file intact)."""
+        path = Path(path)
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = infos
+        saved["csd"] = self.signature()
+        saved["config"] = to_dict(self.train_config)
+        saved["rng"] = {"torch": torch.get_rng_state()}
+        if torch.device(self.device).type == "cuda":
+            saved["rng"]["cuda"] = torch.cuda.get_rng_state(self.device)
+        if self.skill_sampler is not None:
+            saved["rng"]["skill_sampler"] = self.skill_sampler.state_dict()
+        if hasattr(self.env, "state_dict"):
+            saved["env_state"] = self.env.state_dict()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(saved, tmp)
+        os.replace(tmp, path)
+
+    def load(self, path: str | Path, load_cfg: dict | None = None, strict: bool = True,
+             map_location: str | None = None) -> dict | None:
+        """Load a csd checkpoint; a checkpoint of another method, skill_dim or network shape is refused by name.
+
+        ``load_cfg`` takes rsl-rl's keys (``actor``, ``critic``, ``optimizer``, ``iteration``) plus
+        ``encoder`` (φ and λ) and ``rng_env`` (random streams and the env's state, for an exact
+        continuation; single process only); ``None`` loads everything.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"checkpoint not found: {path}")
+        loaded = torch.load(path, weights_only=False, map_location=map_location or self.device)
+        if not isinstance(loaded, dict) or "csd" not in loaded:
+            raise ValueError(f"{path} is not a csd checkpoint (it has no 'csd' signature)")
+        ours = self.signature()
+        mismatches = [f"{k}: checkpoint {loaded['csd'].get(k)!r}, this run {v!r}" for k, v in ours.items()
+                      if loaded["csd"].get(k) != v]
+        if mismatches:
+            raise ValueError(f"checkpoint {path} does not match this run: " + "; ".join(mismatches))
+        if self.alg.load(loaded, load_cfg, strict):
+            self.current_learning_iteration = int(loaded["iter"])
+        if (load_cfg is None or load_cfg.get("rng_env")) and not self.is_distributed:
+            rng = loaded.get("rng", {})
+            if "torch" in rng:
+                torch.set_rng_state(rng["torch"].cpu())
+            if "cuda" in rng and torch.device(self.device).type == "cuda":
+                torch.cuda.set_rng_state(rng["cuda"].cpu(), self.device)
+            if "skill_sampler" in rng and self.skill_sampler is not None:
+                self.skill_sampler.load_state_dict(rng["skill_sampler"])
+            if "env_state" in loaded and hasattr(self.env, "load_state_dict"):
+                self.env.load_state_dict(loaded["env_state"])
+        return loaded["infos"]
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def _resolve_device(cfg: TrainConfig, local_rank: int) -> tuple[TrainConfig, str]:
+    if cfg.device != "auto":
+        return cfg, cfg.device
+    if torch.cuda.is_available():
+        return cfg, f"cuda:{local_rank}"
+    print(f"no CUDA device: a quick CPU run ({QUICK_CPU_NUM_ENVS} envs, {QUICK_CPU_ITERATIONS} iterations)")
+    quick_env = dataclasses.replace(cfg.env, num_envs=QUICK_CPU_NUM_ENVS)
+    return dataclasses.replace(cfg, env=quick_env, iterations=QUICK_CPU_ITERATIONS), "cpu"
+
+
+def _run_dir(cfg: TrainConfig, resume: str | None) -> Path:
+    if cfg.run_dir:
+        return Path(cfg.run_dir)
+    if resume is not None:
+        return Path(resume).resolve().parent
+    return Path("runs") / f"{cfg.objective.method}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+
+
+def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None) -> Path:
+    """Train (or resume) a run; returns its run directory.
+
+    ``env=None`` builds the ANYmal-C env of ``cfg`` (its variant applied, see :func:`variant_env`); a
+    given ``env`` (e.g. :class:`csd.pointmass.PointMassEnv`) is used as it is. Under torchrun
+    (WORLD_SIZE > 1) every rank trains its own worlds with seed ``cfg.seed + RANK``; rank 0 writes.
+    """
+    rank = int(os.getenv("RANK", "0"))
+    world_size = int(os.getenv("WORLD_SIZE", "1"))
+    local_rank = int(os.getenv("LOCAL_RANK", "0")) if world_size > 1 else 0
+    cfg, device = _resolve_device(cfg, local_rank)
+    cfg = dataclasses.replace(cfg, env=variant_env(cfg.env, cfg.variant))
+    seed = cfg.seed + rank
+    run_dir = _run_dir(cfg, resume)
+    if resume is None and rank == 0 and any(run_dir.glob("model_*.pt")):
+        raise ValueError(f"run directory {run_dir} already holds checkpoints; resume from one or choose another run_dir")
+    torch.manual_seed(seed)
+    if env is None:
+        from csd.env import make_env
+
+        env = make_env(dataclasses.replace(cfg, seed=seed), device)
+    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, seed, env.device)
+    env.set_skill_sampler(sampler)
+    runner = SkillRunner(env, cfg, run_dir, device, sampler)
+    try:
+        if resume is not None:
+            runner.load(resume)
+        if runner.run_dir is not None:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
+            (run_dir / "git.json").write_text(json.dumps(git_revision(), indent=2) + "\n")
+        remaining = cfg.iterations - runner.current_learning_iteration
+        if remaining > 0:
+            runner.learn(remaining)
+        elif rank == 0:
+            print(f"nothing to do: the checkpoint already has {runner.current_learning_iteration} of {cfg.iterations} iterations")
+    finally:
+        if runner.owns_process_group:
+            torch.distributed.destroy_process_group()
+    return run_dir
