@@ -34,3 +34,35 @@ def test_unknown_robot_and_missing_usd_are_clear_errors(tmp_path, capsys):
     assert "nowhere.usda" in capsys.readouterr().err
     assert main(["scene", "info", "--worlds", "0"]) == 2
     assert "world_count" in capsys.readouterr().err
+
+
+def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, capsys):
+    import json
+
+    import torch
+
+    from csd.config import TrainConfig, from_dict
+    from csd.env import make_env
+    from csd.skills import SkillSampler
+    from train.runner import SkillRunner
+
+    run = tmp_path / "run"
+    argv = ["train", "--device", "cpu", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run)]
+    assert main(argv) == 0
+    cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
+    assert cfg.env.num_envs == 8 and cfg.iterations == 2
+    assert json.loads((run / "git.json").read_text())["revision"]
+    ckpt = run / "model_2.pt"
+    assert ckpt.is_file()
+    env = make_env(cfg, "cpu")
+    runner = SkillRunner(env, cfg, None, "cpu", SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, "cpu"))
+    runner.load(ckpt)
+    assert runner.current_learning_iteration == 2
+    saved = torch.load(ckpt, weights_only=False)
+    for key, value in runner.alg.encoder.state_dict().items():
+        assert torch.equal(value, saved["encoder_state_dict"][key])
+    # a second fresh run into the same directory is refused and overwrites nothing
+    before = ckpt.read_bytes()
+    assert main(argv) == 2
+    assert "already holds checkpoints" in capsys.readouterr().err
+    assert ckpt.read_bytes() == before

@@ -1,4 +1,4 @@
-"""The ``csd`` command line: ``csd scene``, ``csd train`` (and the commands that grow from them).
+"""The ``csd`` command line: ``csd scene``, ``csd train``, ``csd profile``, ``csd eval``.
 
 Training flags are generated from :class:`csd.config.TrainConfig`; ``--config FILE`` (a JSON file
 such as a run's ``config.json``) supplies a base that the flags given on the command line override.
@@ -72,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
     prof.add_argument("--out", default=None, help="also write the report to this file")
     prof.add_argument("--config", default=None, help="run config.json whose env settings to profile")
     prof.set_defaults(func=_profile)
+
+    from train.evaluate import add_parser as add_eval_parser
+
+    add_eval_parser(sub)
     return parser
 
 

@@ -273,6 +273,9 @@ class SkillRunner(OnPolicyRunner):
             saved["rng"]["skill_sampler"] = self.skill_sampler.state_dict()
         if hasattr(self.env, "state_dict"):
             saved["env_state"] = self.env.state_dict()
+        if isinstance(self.env.cfg, dict):
+            # A torch env (the point mass) describes itself by its settings; the ANYmal env's are in config.
+            saved["env_cfg"] = dict(self.env.cfg)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
         torch.save(saved, tmp)

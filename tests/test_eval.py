@@ -1,0 +1,203 @@
+"""``csd eval`` end to end on tiny checkpoints (point mass; one ANYmal smoke test), and its bad-input errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from csd import config as C
+from csd.goal import GoalController
+from csd.pointmass import PointMassEnv
+from train import evaluate as E
+from train.cli import main
+from train.runner import train
+
+EPISODE = 20
+
+
+def _tiny_config(run_dir: Path, num_envs: int, skill_dim: int = 2) -> C.TrainConfig:
+    return C.TrainConfig(
+        iterations=1, device="cpu", run_dir=str(run_dir), save_interval=1,
+        env=C.EnvConfig(num_envs=num_envs, episode_length=EPISODE),
+        skill=C.SkillConfig(skill_dim=skill_dim, skill_radius=5.0, encoder_hidden=(16,)),
+        ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4, num_learning_epochs=1,
+                        num_mini_batches=1),
+        objective=C.ObjectiveConfig(encoder_epochs=1, encoder_mini_batches=1),
+    )
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("pm") / "run"
+    train(_tiny_config(run, 8), env=PointMassEnv(8, episode_length=EPISODE))
+    return run / "model_1.pt"
+
+
+def _images_open(folder: Path, names: list[str]) -> None:
+    for name in names:
+        with Image.open(folder / name) as im:
+            im.load()
+            assert im.size[0] > 100 and im.size[1] > 100
+
+
+def test_speed(checkpoint, tmp_path):
+    assert main(["eval", "speed", "--checkpoint", str(checkpoint), "--device", "cpu", "--out", str(tmp_path),
+                 "--trajectories", "13", "--num-envs", "5", "--steps", "6"]) == 0
+    r = json.loads((tmp_path / "speed.json").read_text())
+    assert r["trajectories"] == 13 and len(r["speeds"]) == 13 and r["env"] == "pointmass"
+    assert sum(r["histogram"]["counts"]) == 13
+    assert r["mean"] == pytest.approx(np.mean(r["speeds"]))
+    # The point mass never exceeds its speed cap (15 m/s at the defaults).
+    assert max(r["speeds"]) <= 15.0 + 1e-4
+    _images_open(tmp_path, ["speed.png"])
+
+
+def test_coverage(checkpoint, tmp_path):
+    assert main(["eval", "coverage", "--checkpoint", str(checkpoint), "--device", "cpu", "--out", str(tmp_path),
+                 "--directions", "4", "--magnitudes", "3", "--steps", "5"]) == 0
+    r = json.loads((tmp_path / "coverage.json").read_text())
+    skills = np.asarray(r["skills"])
+    assert skills.shape == (12, 2)
+    np.testing.assert_allclose(sorted(set(np.linalg.norm(skills, axis=1).round(6))), [5 / 3, 10 / 3, 5.0], rtol=1e-5)
+    assert r["occupied_cells"] >= 1 and r["distance_max"] >= r["distance_mean"] >= 0
+    _images_open(tmp_path, ["coverage_skills.png", "coverage_latent.png", "coverage_xy.png"])
+
+
+def test_goal_sequence_from_file(checkpoint, tmp_path):
+    goals = tmp_path / "goals.csv"
+    goals.write_text("x,y\n1.0,0.5\n-0.5,1.0\n")
+    out = tmp_path / "out"
+    assert main(["eval", "goal", "--checkpoint", str(checkpoint), "--device", "cpu", "--out", str(out),
+                 "--goals", str(goals), "--sequence", "--steps", "8"]) == 0
+    r = json.loads((out / "goal.json").read_text())
+    assert r["worlds"] == 1 and r["goals_per_world"] == 2 and r["steps"] == 8
+    assert [g["goal"] for g in r["goals"]] == [[1.0, 0.5], [-0.5, 1.0]]
+    assert 0.0 <= r["summary"]["success_rate"] <= 1.0
+    _images_open(out, ["goal_trajectories.png", "goal_profiles.png"])
+
+
+@pytest.mark.parametrize("open_loop", [False, True])
+def test_goal_skills_are_z_des_of_the_current_state(checkpoint, open_loop):
+    run = E.load_run(checkpoint, "cpu", num_envs=4, episode_length=6)
+    goals = torch.tensor([[[1.0, 2.0]], [[-3.0, 0.5]], [[0.0, -1.0]], [[30.0, 30.0]]])
+    controller = GoalController(run.encoder, run.position_columns, None, run.radius)
+    fn, index_log = E.goal_skill_fn(controller, goals, 6, "time", open_loop, 0.25, run.position_columns)
+    r = E.rollout(run, 6, fn)
+    assert len(index_log) == 6
+    with torch.no_grad():
+        for t in range(6):
+            t_ref = 0 if open_loop else t
+            want = controller(torch.from_numpy(r.states[:, t_ref]), goals[:, 0]).numpy()
+            np.testing.assert_allclose(r.skills[:, t], want, rtol=1e-5, atol=1e-5)
+    assert np.linalg.norm(r.skills, axis=-1).max() <= run.radius * (1 + 1e-6)
+
+
+def test_goal_switch_on_reach():
+    goals = torch.tensor([[[0.0, 0.0], [5.0, 0.0]], [[9.0, 9.0], [5.0, 0.0]]])
+    controller = GoalController(torch.nn.Linear(2, 2), (0, 2), None, 5.0)
+    fn, index_log = E.goal_skill_fn(controller, goals, 10, "reach", False, 0.25, (0, 2))
+    state = torch.zeros(2, 2)
+    fn(0, state)
+    fn(1, state)
+    # world 0 starts on its first goal and moves on at the next step; world 1 is far from its first goal
+    assert index_log[0].tolist() == [0, 0] and index_log[1].tolist() == [1, 0]
+
+
+def test_export_command(checkpoint, tmp_path):
+    assert main(["eval", "export", "--checkpoint", str(checkpoint), "--out", str(tmp_path)]) == 0
+    info = json.loads((tmp_path / "export.json").read_text())
+    assert max(info["onnx_max_abs_error"].values()) < 1e-5
+    for name in ("policy.onnx", "encoder.onnx", "goal_policy.onnx", "policy.pt", "encoder.pt", "goal_policy.pt"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_compare(checkpoint, tmp_path):
+    assert main(["eval", "compare", "--checkpoints", str(checkpoint), str(checkpoint), "--labels", "a", "b",
+                 "--device", "cpu", "--out", str(tmp_path), "--trajectories", "4", "--steps", "4"]) == 0
+    r = json.loads((tmp_path / "compare.json").read_text())
+    assert list(r["table"]) == ["a", "b"]
+    # The same checkpoint evaluated twice with the same seeds gives the same numbers.
+    assert r["table"]["a"]["speed_mean"] == pytest.approx(r["table"]["b"]["speed_mean"])
+    _images_open(tmp_path, ["compare.png"])
+
+
+# ------------------------------------------------------------------------------------------------
+# Bad input
+
+
+def test_missing_checkpoint(tmp_path, capsys):
+    assert main(["eval", "speed", "--checkpoint", str(tmp_path / "nope.pt"), "--device", "cpu"]) == 2
+    assert "checkpoint not found" in capsys.readouterr().err
+
+
+def test_not_a_checkpoint(tmp_path, capsys):
+    torch.save({"actor_state_dict": {}}, tmp_path / "other.pt")
+    assert main(["eval", "speed", "--checkpoint", str(tmp_path / "other.pt"), "--device", "cpu"]) == 2
+    assert "not a csd checkpoint" in capsys.readouterr().err
+
+
+def test_incompatible_checkpoint(checkpoint, tmp_path, capsys):
+    loaded = torch.load(checkpoint, weights_only=False)
+    loaded["csd"]["policy_dim"] = 99
+    torch.save(loaded, tmp_path / "bad.pt")
+    assert main(["eval", "speed", "--checkpoint", str(tmp_path / "bad.pt"), "--device", "cpu", "--steps", "2",
+                 "--trajectories", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "does not match" in err and "policy_dim" in err
+
+
+def test_goal_file_with_wrong_columns(checkpoint, tmp_path, capsys):
+    goals = tmp_path / "goals.csv"
+    goals.write_text("px,py\n1,2\n")
+    assert main(["eval", "goal", "--checkpoint", str(checkpoint), "--device", "cpu", "--goals", str(goals)]) == 2
+    err = capsys.readouterr().err
+    assert str(goals) in err and "px,py" in err
+
+
+def test_goal_file_with_yaw_needs_3d_skills(checkpoint, tmp_path, capsys):
+    goals = tmp_path / "goals.csv"
+    goals.write_text("x,y,yaw\n1,2,0.5\n")
+    assert main(["eval", "goal", "--checkpoint", str(checkpoint), "--device", "cpu", "--goals", str(goals)]) == 2
+    assert "headings need 3-D skills" in capsys.readouterr().err
+
+
+def test_record_needs_the_newton_scene(checkpoint, tmp_path, capsys):
+    assert main(["eval", "speed", "--checkpoint", str(checkpoint), "--device", "cpu", "--trajectories", "2",
+                 "--steps", "2", "--out", str(tmp_path), "--record", str(tmp_path / "r.usd")]) == 2
+    assert "recording needs the Newton scene" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------------------------
+# ANYmal smoke test
+
+
+@pytest.mark.slow
+def test_goal_on_anymal_with_recording(tmp_path):
+    from csd.env import make_env
+    from csd.skills import SkillSampler
+    from train.runner import SkillRunner
+
+    cfg = _tiny_config(tmp_path / "run", 2, skill_dim=3)
+    env = make_env(cfg, "cpu")
+    sampler = SkillSampler(3, 5.0, 0, "cpu")
+    env.set_skill_sampler(sampler)
+    SkillRunner(env, cfg, tmp_path / "run", "cpu", sampler).save(tmp_path / "run" / "model_0.pt")
+    del env
+    goals = tmp_path / "goals.csv"
+    goals.write_text("x,y,yaw\n1.0,0.0,1.57\n0.0,-1.0,0.0\n")
+    out = tmp_path / "out"
+    assert main(["eval", "goal", "--checkpoint", str(tmp_path / "run" / "model_0.pt"), "--device", "cpu",
+                 "--out", str(out), "--goals", str(goals), "--steps", "20", "--record", str(out / "goal.usd")]) == 0
+    r = json.loads((out / "goal.json").read_text())
+    assert r["env"] == "anymal" and r["worlds"] == 2 and r["steps"] == 20
+    assert all(g["heading_error"] is not None for g in r["goals"])
+    _images_open(out, ["goal_trajectories.png", "goal_profiles.png"])
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(out / "goal.usd"))
+    assert stage.GetEndTimeCode() >= 20

@@ -1,0 +1,98 @@
+"""The goal controller's z_des against a numpy reference: s_des, the radius clip and the 3-D yaw case."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from csd.goal import GoalController, replace_yaw, yaw_of_quat
+from kernels.observations import STATE_DIM, STATE_FIELDS, slices
+
+S = slices(STATE_FIELDS)
+POS, QUAT = (S["base_pos"].start, S["base_pos"].stop), (S["base_quat"].start, S["base_quat"].stop)
+
+
+def _quat_zyx(yaw, pitch, roll):
+    """(x, y, z, w) of Rz(yaw) Ry(pitch) Rx(roll), the numpy reference composition."""
+    cy, sy, cp, sp, cr, sr = (f(a / 2) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
+    return np.stack((sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+                     cr * cp * cy + sr * sp * sy), axis=-1)
+
+
+def _canonical(q):
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def _encoder(state_dim: int, skill_dim: int, seed: int) -> nn.Module:
+    torch.manual_seed(seed)
+    return nn.Sequential(nn.Linear(state_dim, 16), nn.Tanh(), nn.Linear(16, skill_dim)).double()
+
+
+def _phi_numpy(enc: nn.Module, s: np.ndarray) -> np.ndarray:
+    w1, b1, w2, b2 = (p.detach().numpy() for p in enc.parameters())
+    return np.tanh(s @ w1.T + b1) @ w2.T + b2
+
+
+def _states(rng, n):
+    yaw, pitch, roll = rng.uniform(-np.pi, np.pi, n), rng.uniform(-0.5, 0.5, n), rng.uniform(-0.5, 0.5, n)
+    s = rng.normal(size=(n, STATE_DIM))
+    s[:, QUAT[0]:QUAT[1]] = _canonical(_quat_zyx(yaw, pitch, roll))
+    return s, yaw, pitch, roll
+
+
+def _clip(z, radius):
+    n = np.linalg.norm(z, axis=1, keepdims=True)
+    return z * np.minimum(1.0, radius / n)
+
+
+@pytest.mark.parametrize("radius", [1e3, 0.05])
+def test_z_des_2d_goal_matches_reference(radius):
+    rng = np.random.default_rng(0)
+    s, *_ = _states(rng, 32)
+    goal = rng.uniform(-3, 3, size=(32, 2))
+    enc = _encoder(STATE_DIM, 2, 0)
+    got = GoalController(enc, POS, QUAT, radius)(torch.from_numpy(s), torch.from_numpy(goal)).detach().numpy()
+    s_des = s.copy()
+    s_des[:, POS[0]:POS[0] + 2] = goal  # x, y to the goal, height and everything else kept
+    want = _clip(_phi_numpy(enc, s_des) - _phi_numpy(enc, s), radius)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+    norms = np.linalg.norm(got, axis=1)
+    assert np.all(norms <= radius * (1 + 1e-12))
+    if radius < 1:
+        assert np.sum(np.isclose(norms, radius, rtol=1e-10)) >= 16  # the clip is exercised
+
+
+def test_z_des_3d_goal_replaces_the_yaw_and_keeps_the_tilt():
+    rng = np.random.default_rng(1)
+    s, yaw, pitch, roll = _states(rng, 40)
+    goal = np.concatenate((rng.uniform(-3, 3, size=(40, 2)), rng.uniform(-np.pi, np.pi, size=(40, 1))), axis=1)
+    enc = _encoder(STATE_DIM, 3, 1)
+    radius = 0.3
+    controller = GoalController(enc, POS, QUAT, radius)
+    got = controller(torch.from_numpy(s), torch.from_numpy(goal)).detach().numpy()
+    s_des = s.copy()
+    s_des[:, POS[0]:POS[0] + 2] = goal[:, :2]
+    s_des[:, QUAT[0]:QUAT[1]] = _canonical(_quat_zyx(goal[:, 2], pitch, roll))
+    want = _clip(_phi_numpy(enc, s_des) - _phi_numpy(enc, s), radius)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-10)
+    desired = controller.desired_state(torch.from_numpy(s), torch.from_numpy(goal)).detach().numpy()
+    np.testing.assert_allclose(desired, s_des, atol=1e-12)
+    assert np.all(desired[:, QUAT[1] - 1] >= 0)
+
+
+def test_replace_yaw_sets_the_yaw():
+    rng = np.random.default_rng(2)
+    q = torch.from_numpy(_canonical(_quat_zyx(*(rng.uniform(-1, 1, (3, 20)) * [[3], [0.6], [0.6]]))))
+    yaw = torch.from_numpy(rng.uniform(-np.pi, np.pi, 20))
+    got = yaw_of_quat(replace_yaw(q, yaw))
+    np.testing.assert_allclose(np.angle(np.exp(1j * (got - yaw).numpy())), 0.0, atol=1e-12)
+
+
+def test_point_mass_state_with_a_heading_goal_is_refused():
+    controller = GoalController(_encoder(2, 2, 0), (0, 2), None, 5.0)
+    with pytest.raises(ValueError, match="base quaternion"):
+        controller(torch.zeros(3, 2, dtype=torch.float64), torch.zeros(3, 3, dtype=torch.float64))
+    with pytest.raises(ValueError, match="position_columns"):
+        GoalController(_encoder(2, 2, 0), (0, 1), None, 5.0)

@@ -1,0 +1,115 @@
+"""Evaluation metrics against plain numpy and hand-built cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from csd import metrics
+
+
+def test_episode_mean_speed_matches_loop_reference():
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(6, 9, 3))
+    mask = rng.random((6, 9)) > 0.3
+    mask[:, 0] = True
+    want = [np.mean([np.sqrt(np.sum(v[i, t] ** 2)) for t in range(9) if mask[i, t]]) for i in range(6)]
+    np.testing.assert_allclose(metrics.episode_mean_speed(v, mask), want, rtol=1e-12)
+
+
+def test_episode_mean_speed_refuses_empty_rows():
+    with pytest.raises(ValueError, match="no valid sample"):
+        metrics.episode_mean_speed(np.ones((2, 3, 3)), np.array([[True, True, True], [False, False, False]]))
+
+
+def test_speed_histogram_bins_clips_and_integrates_to_one():
+    speeds = np.array([0.05, 0.1, 0.25, 1.1, 2.95, 3.5, -0.2])  # 3.5 → last bin, −0.2 → first bin
+    h = metrics.speed_histogram(speeds, 0.0, 3.0, bins=6)
+    assert h["counts"] == [4, 0, 1, 0, 0, 2]
+    np.testing.assert_allclose(h["edges"], np.linspace(0, 3, 7))
+    assert np.sum(np.array(h["density"]) * 0.5) == pytest.approx(1.0)
+
+
+def test_speed_summary():
+    s = metrics.speed_summary(np.array([0.1, 0.4, 0.6, 2.0]))
+    assert s["mean"] == pytest.approx(0.775)
+    assert s["std"] == pytest.approx(np.std([0.1, 0.4, 0.6, 2.0]))
+    assert s["fraction_below"] == pytest.approx(0.5)
+
+
+def test_occupied_cells_counts_distinct_squares_of_masked_samples():
+    xy = np.array([[[0.1, 0.1], [0.9, 0.2], [1.1, 0.2], [-0.1, 0.5]],
+                   [[5.5, 5.5], [0.5, 0.5], [-3.2, -0.1], [-3.9, -0.9]]])
+    mask = np.array([[True, True, True, True], [False, True, True, True]])
+    # cells (0,0), (1,0), (-1,0) from world 0; (0,0) again, (-4,-1) twice from world 1; (5,5) is masked out
+    assert metrics.occupied_cells(xy, mask, 1.0) == 4
+    assert metrics.occupied_cells(xy, mask, 10.0) == 3  # (0,0), (-1,0) from (-0.1, 0.5), (-1,-1)
+    assert metrics.occupied_cells(xy, np.zeros_like(mask), 1.0) == 0
+
+
+def test_first_and_last_index():
+    mask = np.array([[False, True, True, False], [False, False, False, False], [True, False, False, True]])
+    np.testing.assert_array_equal(metrics.first_index(mask), [1, -1, 0])
+    np.testing.assert_array_equal(metrics.last_index(mask), [2, -1, 3])
+
+
+def test_displacement_uses_first_and_last_valid_sample():
+    xy = np.array([[[0, 0], [1, 0], [3, 4], [100, 100]]], dtype=float)
+    assert metrics.displacement(xy, np.array([[True, True, True, False]]))[0] == pytest.approx(5.0)
+
+
+def _scripted_motion():
+    """x over time for a goal at x = 1: reach at sample 3, two exits, final error 0.05."""
+    x = np.array([0.0, 0.4, 0.7, 0.9, 1.1, 1.3, 1.1, 1.0, 0.6, 0.9, 1.05])
+    xy = np.stack((x, np.zeros_like(x)), axis=1)[None]
+    return xy, np.ones((1, len(x)), dtype=bool)
+
+
+def test_goal_metrics_on_scripted_overshooting_motion():
+    xy, mask = _scripted_motion()
+    speed = np.arange(11, dtype=float)[None]
+    m = metrics.goal_segment_metrics(xy, speed, mask, np.array([[1.0, 0.0]]), dt=0.02, radius=0.25)
+    # inside (|x − 1| < 0.25): samples 3, 4, 6, 7, 9, 10; exits at 4→5 and 7→8
+    assert m["overshoots"][0] == 2
+    assert m["time_to_reach"][0] == pytest.approx(3 * 0.02)
+    assert m["final_error"][0] == pytest.approx(0.05)
+    assert m["final_speed"][0] == 10.0
+    assert np.isnan(m["heading_error"][0])
+
+
+def test_goal_metrics_respect_the_segment_mask():
+    xy, mask = _scripted_motion()
+    mask[:, :2] = False  # segment starts at sample 2
+    mask[:, 8:] = False  # and ends at sample 7 (e.g. a fall)
+    m = metrics.goal_segment_metrics(xy, np.zeros((1, 11)), mask, np.array([[1.0, 0.0]]), dt=0.1)
+    assert m["overshoots"][0] == 1
+    assert m["time_to_reach"][0] == pytest.approx(0.1)  # reached at sample 3, one step after the start
+    assert m["final_error"][0] == pytest.approx(0.0)
+    assert m["final_index"][0] == 7
+
+
+def test_goal_metrics_never_reached_and_empty_segment():
+    xy = np.zeros((2, 5, 2))
+    mask = np.array([[True] * 5, [False] * 5])
+    m = metrics.goal_segment_metrics(xy, np.zeros((2, 5)), mask, np.array([[2.0, 0.0], [0.0, 0.0]]), dt=0.1)
+    assert np.isnan(m["time_to_reach"][0]) and m["overshoots"][0] == 0
+    assert m["final_error"][0] == pytest.approx(2.0)
+    assert np.isnan(m["final_error"][1]) and m["final_index"][1] == -1
+
+
+def test_heading_error_is_wrapped():
+    xy = np.zeros((1, 3, 2))
+    yaw = np.array([[0.0, 3.0, 3.1]])
+    m = metrics.goal_segment_metrics(xy, np.zeros((1, 3)), np.ones((1, 3), bool), np.zeros((1, 2)), 0.1,
+                                     yaw=yaw, goal_yaw=np.array([-3.1]))
+    assert m["heading_error"][0] == pytest.approx(2 * np.pi - 6.2)
+
+
+def test_yaw_of_quat_on_random_rotations():
+    rng = np.random.default_rng(1)
+    yaw, pitch, roll = rng.uniform(-np.pi, np.pi, 50), rng.uniform(-1.2, 1.2, 50), rng.uniform(-np.pi, np.pi, 50)
+    cy, sy, cp, sp, cr, sr = (f(a / 2) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
+    q = np.stack((sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+                  cr * cp * cy + sr * sp * sy), axis=1)
+    np.testing.assert_allclose(metrics.wrap_angle(metrics.yaw_of_quat(q) - yaw), 0.0, atol=1e-9)
+    np.testing.assert_allclose(metrics.yaw_of_quat(-q), metrics.yaw_of_quat(q), atol=1e-12)

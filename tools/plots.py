@@ -1,0 +1,163 @@
+"""Figures of the evaluation (matplotlib, Agg backend, PNG files). Inputs are numpy arrays; nothing here runs an env.
+
+Colours of skills follow the appendix figure: hue = direction of z in its first two dimensions, brightness =
+‖z‖ / R, so the same skill has the same colour in the skill, latent and XY panels.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.colors import hsv_to_rgb  # noqa: E402
+
+DPI = 120
+
+
+def skill_colors(z: np.ndarray, radius: float) -> np.ndarray:
+    """RGB (M, 3) of skills (M, d): hue from the angle of z[:, :2], value from ‖z‖ / radius (floored at 0.25)."""
+    z = np.asarray(z, dtype=np.float64)
+    hue = (np.arctan2(z[:, 1], z[:, 0]) / (2 * np.pi)) % 1.0
+    value = np.clip(np.linalg.norm(z, axis=1) / radius, 0.0, 1.0) * 0.75 + 0.25
+    return hsv_to_rgb(np.stack((hue, np.full_like(hue, 0.9), value), axis=1))
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def speed_histograms(path: Path, histograms: dict[str, dict], title: str = "episode-mean base speed") -> Path:
+    """Density bars per label over the same bins (the paper's Fig. 2); ``histograms[label]`` has ``edges``, ``density``."""
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for i, (label, h) in enumerate(histograms.items()):
+        edges = np.asarray(h["edges"])
+        ax.stairs(h["density"], edges, fill=True, alpha=0.45, label=label, color=f"C{i}")
+        ax.stairs(h["density"], edges, color=f"C{i}")
+    ax.set_xlabel("mean base speed [m/s]")
+    ax.set_ylabel("density [s/m]")
+    ax.set_title(title)
+    ax.legend()
+    return _save(fig, path)
+
+
+def skills_scatter(path: Path, skills: np.ndarray, radius: float) -> Path:
+    """The evaluated skills in their first two dimensions, on the skill disc."""
+    fig, ax = plt.subplots(figsize=(4, 4))
+    ax.add_patch(plt.Circle((0, 0), radius, fill=False, color="0.6", ls="--"))
+    ax.scatter(skills[:, 0], skills[:, 1], c=skill_colors(skills, radius), s=14)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$z_1$")
+    ax.set_ylabel("$z_2$")
+    ax.set_title("skills")
+    return _save(fig, path)
+
+
+def _lines(ax, paths: np.ndarray, mask: np.ndarray, colors: np.ndarray) -> None:
+    for p, m, c in zip(paths, mask, colors):
+        ax.plot(p[m, 0], p[m, 1], color=c, lw=0.9)
+        ax.plot(p[m, 0][-1:], p[m, 1][-1:], "o", color=c, ms=2)
+
+
+def trajectories(path: Path, paths: np.ndarray, mask: np.ndarray, skills: np.ndarray, radius: float,
+                 title: str, xlabel: str, ylabel: str, extent: float | None = None) -> Path:
+    """Trajectories (M, T, ≥2) over their first two columns, one colour per skill; ``extent`` fixes ±axes."""
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    _lines(ax, np.asarray(paths)[..., :2], np.asarray(mask, dtype=bool), skill_colors(skills, radius))
+    ax.set_aspect("equal")
+    if extent is not None:
+        ax.set_xlim(-extent, extent)
+        ax.set_ylim(-extent, extent)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def goal_trajectories(path: Path, xy: np.ndarray, mask: np.ndarray, skills: np.ndarray, goals: np.ndarray,
+                      radius: float, reach_radius: float) -> Path:
+    """XY paths (N, T, 2) coloured along the way by the direction of the skill in use (N, T, d), goals (N, K, 2 | 3)
+    as crosses with their reach circle, goal headings as red arrows."""
+    fig, ax = plt.subplots(figsize=(5, 5))
+    mask = np.asarray(mask, dtype=bool)
+    for p, m, z in zip(xy, mask, skills):
+        p, z = p[m], z[m]
+        if len(p) < 2:
+            continue
+        segments = np.stack((p[:-1], p[1:]), axis=1)
+        ax.add_collection(LineCollection(segments, colors=skill_colors(z[:-1], radius), lw=1.3))
+        ax.plot(p[0, 0], p[0, 1], "ko", ms=3)
+    flat = goals.reshape(-1, goals.shape[-1])
+    for g in np.unique(flat, axis=0):
+        ax.add_patch(plt.Circle((g[0], g[1]), reach_radius, fill=False, color="0.3", lw=0.8))
+        ax.plot(g[0], g[1], "kx", ms=6)
+        if len(g) == 3:
+            ax.arrow(g[0], g[1], 0.4 * np.cos(g[2]), 0.4 * np.sin(g[2]), color="r", width=0.02, length_includes_head=True)
+    ax.autoscale()
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("goal tracking (colour: skill direction)")
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def goal_profiles(path: Path, time: np.ndarray, position: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
+                  mask: np.ndarray, labels: list[str]) -> Path:
+    """Base position (top) and base velocity (bottom) over time for a few worlds (the paper's quantitative figure).
+
+    Args:
+        time: (T,) [s].
+        position: (n, T, 2) [m] base x, y (world-origin frame).
+        velocity: (n, T, k) [m/s] base linear velocity (base frame for the ANYmal).
+        goal: (n, T, 2) [m] the goal active at each sample (dashed).
+        mask: (n, T) bool, valid samples.
+        labels: one per world.
+    """
+    n = position.shape[0]
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    axis_names = "xyz"
+    for i in range(n):
+        m = np.asarray(mask[i], dtype=bool)
+        for a in range(2):
+            style = "-" if a == 0 else "--"
+            axes[0].plot(time[m], position[i, m, a], style, color=f"C{i}", label=f"{labels[i]} {axis_names[a]}")
+            axes[0].plot(time[m], goal[i, m, a], ":", color=f"C{i}", lw=1.5, alpha=0.7)
+        for a in range(min(velocity.shape[-1], 3)):
+            axes[1].plot(time[m], velocity[i, m, a], ["-", "--", "-."][a], color=f"C{i}",
+                         label=f"{labels[i]} v{axis_names[a]}")
+    axes[0].set_ylabel("base position [m]\n(dotted: goal)")
+    axes[1].set_ylabel("base velocity [m/s]")
+    axes[1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=3)
+    return _save(fig, path)
+
+
+def comparison(path: Path, histograms: dict[str, dict], table: dict[str, dict[str, float]], columns: list[str]) -> Path:
+    """One figure for several runs: speed densities (left) and one bar chart per metric in ``columns``."""
+    labels = list(table)
+    fig, axes = plt.subplots(1, 1 + len(columns), figsize=(4.2 * (1 + len(columns)), 3.5))
+    axes = np.atleast_1d(axes)
+    for i, (label, h) in enumerate(histograms.items()):
+        axes[0].stairs(h["density"], np.asarray(h["edges"]), fill=True, alpha=0.4, color=f"C{i}", label=label)
+    axes[0].set_xlabel("mean base speed [m/s]")
+    axes[0].set_ylabel("density [s/m]")
+    axes[0].legend()
+    for ax, col in zip(axes[1:], columns):
+        values = [table[label].get(col, np.nan) for label in labels]
+        ax.bar(labels, [np.nan_to_num(v) for v in values], color=[f"C{i}" for i in range(len(labels))])
+        ax.set_title(col)
+        ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path)
