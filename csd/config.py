@@ -206,6 +206,11 @@ class PPOConfig:
     num_learning_epochs: int = opt(15, "PPO epochs per iteration")
     num_mini_batches: int = opt(4, "PPO mini-batches per epoch")
     max_grad_norm: float = opt(1.0, "gradient clip")
+    fast_update: bool = opt(
+        True,
+        "PPO and encoder updates without host syncs in the epoch loop (same maths; multi-GPU uses the stock path)",
+    )
+    cuda_graphs: bool = opt(True, "replay each fast-update mini-batch step as a CUDA graph (CUDA only)")
 
     def __post_init__(self) -> None:
         c = "PPOConfig"

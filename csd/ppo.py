@@ -15,23 +15,48 @@ multiplier λ), optimisers and state dict:
 
 A non-finite loss raises :class:`FloatingPointError` out of ``update``, before the runner could
 checkpoint the poisoned weights.
+
+Two learning paths with the same maths, chosen by ``fast_update`` (:class:`csd.config.PPOConfig`):
+
+* stock: rsl-rl's ``PPO.update`` and a plain encoder loop (one host sync per mini-batch);
+* fast (:mod:`csd.fast_update`): losses summed on the device and read once per update, the adaptive
+  learning rate decided on the device, fused Adam, and on CUDA each mini-batch step replayed as a CUDA
+  graph. The actor's forward in the update does not draw the discarded action sample rsl-rl draws, so
+  the random stream after an update differs from the stock path's (the maths does not). It covers
+  rsl-rl's feed-forward ``MLPModel`` actor/critic with Adam; with multi-GPU training (gradients
+  all-reduced per mini-batch), RND, symmetry, mixed precision or per-mini-batch advantage
+  normalisation it falls back to the stock path and says why in ``fast_update_fallback``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable
+from typing import TypeVar
 
 import torch
 from rsl_rl.algorithms import PPO
 from rsl_rl.models import MLPModel
 from rsl_rl.storage import RolloutStorage
 from rsl_rl.utils import reduce_gradients_in_buckets
+from torch import nn
 
 from csd.config import ObjectiveConfig, SkillConfig, TrainConfig, from_dict, to_dict
 from csd.encoder import SkillEncoder
+from csd.fast_update import MiniBatchStep, adaptive_learning_rate, fused_adam, make_fused, plain_optimizer_state
 from csd.objectives import LagrangeMultiplier, make_objective
 
 _GROUPS = ("policy", "critic", "state", "skill")
+_ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error")
+_T = TypeVar("_T")
+
+StageTimer = Callable[[str], contextlib.AbstractContextManager]
+"""``timer(name)``: a context around one named stage of collection or learning (see ``SkillPPO.stage_timer``)."""
+
+
+def _untimed(name: str) -> contextlib.AbstractContextManager:
+    return contextlib.nullcontext()
 
 
 class SkillPPO(PPO):
@@ -41,7 +66,16 @@ class SkillPPO(PPO):
         actor, critic, storage: as for :class:`rsl_rl.algorithms.PPO` (built by ``construct_algorithm``).
         skill_cfg: ``{"skill": SkillConfig dict, "objective": ObjectiveConfig dict, "episode_length": N}``
             (see :func:`rsl_rl_cfg`).
+        fast_update: take the fast learning path where it applies (see the module docstring).
+        cuda_graphs: on the fast path on CUDA, replay each mini-batch step as a CUDA graph.
         device, multi_gpu_cfg, **ppo_kwargs: passed on to PPO.
+
+    Attributes:
+        fast_update: whether the fast path is taken; ``fast_update_fallback`` lists why not when it was
+            asked for.
+        stage_timer: called as ``with stage_timer(name):`` around ``"encoder_reward"`` (in
+            ``process_env_step``), ``"ppo_update"`` and ``"encoder_update"`` (in ``update``); a no-op
+            unless a profiler installs its own.
     """
 
     def __init__(
@@ -50,6 +84,8 @@ class SkillPPO(PPO):
         critic: MLPModel,
         storage: RolloutStorage,
         skill_cfg: dict,
+        fast_update: bool = True,
+        cuda_graphs: bool = True,
         device: str = "cpu",
         multi_gpu_cfg: dict | None = None,
         **ppo_kwargs,
@@ -78,6 +114,62 @@ class SkillPPO(PPO):
         self.intrinsic_rewards: torch.Tensor | None = None
         # Sums over the rollout of the per-step means of (intrinsic, extrinsic) reward, on the device.
         self._reward_sums = torch.zeros(2, device=device)
+        self.stage_timer: StageTimer = _untimed
+        self.fast_update_fallback = self._fast_path_obstacles() if fast_update else ["not asked for"]
+        self.fast_update = not self.fast_update_fallback
+        if self.fast_update:
+            self._init_fast_path(state_dim, cuda_graphs and torch.device(device).type == "cuda")
+
+    def _fast_path_obstacles(self) -> list[str]:
+        """Why the fast path cannot reproduce the stock update here (empty when it can)."""
+        reasons = []
+        if self.is_multi_gpu:
+            reasons.append("multi-GPU training (gradients are all-reduced per mini-batch on the stock path)")
+        if self.rnd is not None:
+            reasons.append("RND")
+        if self.symmetry is not None:
+            reasons.append("symmetry augmentation")
+        if self.use_mixed_precision:
+            reasons.append("mixed precision")
+        if self.normalize_advantage_per_mini_batch:
+            reasons.append("per-mini-batch advantage normalisation")
+        for name, model in (("actor", self._raw_actor), ("critic", self._raw_critic)):
+            if type(model) is not MLPModel:
+                reasons.append(f"the {name} is a {type(model).__name__}, not rsl-rl's feed-forward MLPModel")
+        if type(self._raw_actor) is MLPModel and self._raw_actor.distribution is None:
+            reasons.append("the actor has no output distribution")
+        if type(self._raw_critic) is MLPModel and self._raw_critic.distribution is not None:
+            reasons.append("the critic has an output distribution")
+        if type(self.optimizer) is not torch.optim.Adam:
+            reasons.append(f"the optimizer is {type(self.optimizer).__name__}, not Adam")
+        return reasons
+
+    def _init_fast_path(self, state_dim: int, graph: bool) -> None:
+        cfg = self.objective_config
+        # The adaptive learning rate, float32 scalar on the device (the fused CUDA kernel reads it there).
+        self._lr = torch.tensor(self.learning_rate, dtype=torch.float32, device=self.device)
+        self._capturable = graph
+        policy_params = self.optimizer.param_groups[0]["params"]
+        self.optimizer = fused_adam(policy_params, self._lr, graph, like=self.optimizer)
+        self.encoder_optimizer = fused_adam(self.encoder.parameters(), cfg.encoder_lr, graph)
+        # λ's own optimiser, replaced by a fused one: its step is part of the encoder's mini-batch step.
+        self.lagrange.optimizer = fused_adam([self.lagrange.log_lambda], cfg.lambda_lr, graph)
+        self._state_dim = state_dim
+        # Device sums over the update's mini-batches: (value, surrogate, entropy) and _ENCODER_LOGS.
+        self._policy_sums = torch.zeros(3, device=self.device)
+        self._encoder_sums = torch.zeros(len(_ENCODER_LOGS), device=self.device)
+        # Column layout of the policy update's (B, F) data: (start, stop, per-sample shape) per field.
+        self._policy_layout: list[tuple[int, int, torch.Size]] = []
+        self._policy_minibatch = MiniBatchStep(
+            self._policy_step, policy_params, [self.optimizer], [self._lr, self._policy_sums], graph
+        )
+        self._encoder_minibatch = MiniBatchStep(
+            self._encoder_step,
+            [*self.encoder.parameters(), self.lagrange.log_lambda],
+            [self.encoder_optimizer, self.lagrange.optimizer],
+            [self._encoder_sums],
+            graph,
+        )
 
     # ----------------------------------------------------------------------------------------------
     # Collection
@@ -88,7 +180,8 @@ class SkillPPO(PPO):
         state = self.transition.observations["state"]
         skill = self.transition.observations["skill"]
         next_state = extras["next_state"].to(self.device)
-        intrinsic = self.objective.intrinsic_reward(self.encoder.transition(state, next_state), skill)
+        with self.stage_timer("encoder_reward"):
+            intrinsic = self.objective.intrinsic_reward(self.encoder.transition(state, next_state), skill)
         self.next_states[self.storage.step].copy_(next_state)
         self.intrinsic_rewards = intrinsic
         self._reward_sums += torch.stack((intrinsic.mean(), rewards.mean()))
@@ -99,38 +192,80 @@ class SkillPPO(PPO):
 
     def update(self) -> dict[str, float]:
         steps = self.storage.step
-        # Views of this rollout; PPO.update only rewinds the storage cursor, it does not overwrite them.
+        # Views of this rollout; the PPO update only rewinds the storage cursor, it does not overwrite them.
         states = self.storage.observations["state"].flatten(0, 1)
         skills = self.storage.observations["skill"].flatten(0, 1)
         next_states = self.next_states.flatten(0, 1)
-        reward_means = (self._reward_sums / max(steps, 1)).tolist()
+        finite = torch.isfinite(self.storage.rewards[:steps]).all().float().view(1)
+        intrinsic, extrinsic, rewards_finite = torch.cat((self._reward_sums / max(steps, 1), finite)).tolist()
         self._reward_sums.zero_()
-
-        if not bool(torch.isfinite(self.storage.rewards[:steps]).all()):
+        if not rewards_finite:
             raise FloatingPointError(
                 "the rollout's rewards are not finite (the env's reward, extras['next_state'] or φ); "
                 "refusing to update (nothing was saved)"
             )
+        if self.fast_update:
+            loss_dict = self._update_fast(states, next_states, skills)
+        else:
+            loss_dict = self._update_stock(states, next_states, skills)
+        loss_dict["intrinsic_reward"], loss_dict["extrinsic_reward"] = intrinsic, extrinsic
+        return loss_dict
+
+    def _update_stock(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
+        with self.stage_timer("ppo_update"):
+            loss_dict = self._guard_policy_update(super().update)
+        self._check_policy_losses(loss_dict)
+        with self.stage_timer("encoder_update"):
+            loss_dict |= self._update_encoder(states, next_states, skills)
+        return loss_dict
+
+    def _update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
+        with self.stage_timer("ppo_update"):
+            policy = self._guard_policy_update(self._policy_update_fast)
+        with self.stage_timer("encoder_update"):
+            encoder = self._encoder_update_fast(states, next_states, skills)
+        # The update's one host sync.
+        values = torch.cat((policy, self._lr.view(1), encoder, self.lagrange.value.view(1))).tolist()
+        loss_dict = dict(zip(("value", "surrogate", "entropy"), values[:3]))
+        self.learning_rate = values[3]
+        self._check_policy_losses(loss_dict)
+        return loss_dict | self._encoder_logs(values[4:-1], values[-1])
+
+    def _guard_policy_update(self, update: Callable[[], _T]) -> _T:
         try:
-            loss_dict = super().update()
+            return update()
         except RuntimeError as e:
             if not all(bool(torch.isfinite(p).all()) for p in self.optimizer.param_groups[0]["params"]):
                 raise FloatingPointError("the PPO update made the actor/critic weights not finite") from e
             raise
+
+    @staticmethod
+    def _check_policy_losses(loss_dict: dict[str, float]) -> None:
         for name, value in loss_dict.items():
             if not math.isfinite(value):
                 raise FloatingPointError(f"PPO {name} loss is {value}; refusing to continue (nothing was saved)")
-        loss_dict |= self._update_encoder(states, next_states, skills)
-        loss_dict["intrinsic_reward"], loss_dict["extrinsic_reward"] = reward_means
-        return loss_dict
+
+    @staticmethod
+    def _encoder_logs(means: list[float], lam: float) -> dict[str, float]:
+        for name, value in zip(_ENCODER_LOGS, means, strict=True):
+            if not math.isfinite(value):
+                raise FloatingPointError(f"encoder {name} is {value}; refusing to continue (nothing was saved)")
+        if not math.isfinite(lam):
+            raise FloatingPointError(f"Lagrange multiplier is {lam}; refusing to continue (nothing was saved)")
+        return dict(zip(_ENCODER_LOGS, means)) | {"lambda": lam}
+
+    def _check_encoder_mini_batches(self, batch: int) -> None:
+        m = self.objective_config.encoder_mini_batches
+        if not 1 <= m <= batch:
+            raise ValueError(f"ObjectiveConfig.encoder_mini_batches must be in [1, {batch}], got {m}")
 
     def _update_encoder(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
+        """The stock encoder update; gradients and the mean constraint are all-reduced when multi-GPU."""
         cfg = self.objective_config
         batch = states.shape[0]
-        if not 1 <= cfg.encoder_mini_batches <= batch:
-            raise ValueError(f"ObjectiveConfig.encoder_mini_batches must be in [1, {batch}], got {cfg.encoder_mini_batches}")
-        # Sums on the device, read once at the end: (total, objective, constraint, violated fraction, skill error).
-        sums = torch.zeros(5, device=self.device)
+        self._check_encoder_mini_batches(batch)
+        # Sums on the device, read once at the end: _ENCODER_LOGS.
+        sums = torch.zeros(len(_ENCODER_LOGS), device=self.device)
         for _ in range(cfg.encoder_epochs):
             order = torch.randperm(batch, device=self.device)
             for i in range(cfg.encoder_mini_batches):
@@ -156,14 +291,125 @@ class SkillPPO(PPO):
                     self.objective.skill_error(dphi.detach(), z).mean(),
                 ))
         means = (sums / (cfg.encoder_epochs * cfg.encoder_mini_batches)).tolist()
-        lam = self.lagrange.value.item()
-        names = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error")
-        for name, value in zip(names, means):
-            if not math.isfinite(value):
-                raise FloatingPointError(f"encoder {name} is {value}; refusing to continue (nothing was saved)")
-        if not math.isfinite(lam):
-            raise FloatingPointError(f"Lagrange multiplier is {lam}; refusing to continue (nothing was saved)")
-        return dict(zip(names, means)) | {"lambda": lam}
+        return self._encoder_logs(means, self.lagrange.value.item())
+
+    # ----------------------------------------------------------------------------------------------
+    # The fast path (see csd.fast_update)
+
+    def _policy_data(self) -> torch.Tensor:
+        """The rollout as one float (B, F) tensor: the actor's and the critic's normalised inputs, actions,
+        old log-probabilities, values, returns, advantages and old distribution parameters.
+
+        The inputs are normalised here, once for the whole rollout: the normalisers have no parameters
+        and only change after the epochs, so this is what normalising each mini-batch computes.
+        """
+        st = self.storage
+        obs = st.observations.flatten(0, 1)
+        with torch.no_grad():
+            columns = [
+                self.actor.get_latent(obs),
+                self.critic.get_latent(obs),
+                st.actions.flatten(0, 1),
+                st.actions_log_prob.flatten(0, 1),
+                st.values.flatten(0, 1),
+                st.returns.flatten(0, 1),
+                st.advantages.flatten(0, 1),
+                *(p.flatten(0, 1) for p in st.distribution_params),
+            ]
+        layout, start = [], 0
+        for c in columns:
+            width = c[0].numel()
+            layout.append((start, start + width, c.shape[1:]))
+            start += width
+        self._policy_layout = layout
+        return torch.cat([c.reshape(c.shape[0], -1).float() for c in columns], dim=1)
+
+    def _policy_update_fast(self) -> torch.Tensor:
+        """rsl-rl's PPO update (feed-forward, Adam, one GPU) without host syncs; the mean (value, surrogate,
+        entropy) losses as a device tensor (3,)."""
+        st = self.storage
+        batch = st.num_envs * st.num_transitions_per_env
+        m = self.num_mini_batches
+        if not 1 <= m <= batch:
+            raise ValueError("num_mini_batches must be between 1 and the rollout batch size.")
+        # Drawn as rsl-rl's mini-batch generator draws it: one permutation for all epochs.
+        indices = torch.randperm(batch, requires_grad=False, device=self.device)
+        data = self._policy_data()
+        self._lr.fill_(self.learning_rate)
+        self._policy_sums.zero_()
+        for _ in range(self.num_learning_epochs):
+            for i in range(m):
+                self._policy_minibatch(data, indices[i * batch // m : (i + 1) * batch // m])
+        obs = st.observations.flatten(0, 1)
+        self.actor.update_normalization(obs)
+        self.critic.update_normalization(obs)
+        st.clear()
+        return self._policy_sums / (self.num_learning_epochs * m)
+
+    def _policy_step(self, batch: torch.Tensor) -> None:
+        """One PPO mini-batch step on rows of :meth:`_policy_data` (rsl-rl's ``PPO.update`` loop body)."""
+        actor_in, critic_in, actions, old_log_prob, old_values, returns, advantages, *old_params = (
+            batch[:, start:stop].unflatten(1, shape) for start, stop, shape in self._policy_layout
+        )
+        actor, critic = self.actor, self.critic
+        actor.distribution.update(actor.mlp(actor_in))
+        log_prob = actor.get_output_log_prob(actions)
+        values = critic.mlp(critic_in)
+        params = actor.output_distribution_params
+        entropy = actor.output_entropy
+        if self.desired_kl is not None and self.schedule == "adaptive":
+            with torch.no_grad():
+                kl_mean = actor.get_kl_divergence(tuple(old_params), params).mean()
+                self._lr.copy_(adaptive_learning_rate(self._lr, kl_mean, self.desired_kl))
+        ratio = torch.exp(log_prob - old_log_prob.squeeze(-1))
+        surrogate = -advantages.squeeze(-1) * ratio
+        surrogate_clipped = -advantages.squeeze(-1) * torch.clamp(ratio, 1.0 - self.clip_param, 1.0 + self.clip_param)
+        surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
+        if self.use_clipped_value_loss:
+            value_clipped = old_values + (values - old_values).clamp(-self.clip_param, self.clip_param)
+            value_loss = torch.max((values - returns).pow(2), (value_clipped - returns).pow(2)).mean()
+        else:
+            value_loss = (returns - values).pow(2).mean()
+        entropy_mean = entropy.mean()
+        loss = surrogate_loss + self.value_loss_coef * value_loss - self.entropy_coef * entropy_mean
+        self.optimizer.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(actor.parameters(), self.max_grad_norm)
+        nn.utils.clip_grad_norm_(critic.parameters(), self.max_grad_norm)
+        self.optimizer.step()
+        self._policy_sums += torch.stack((value_loss, surrogate_loss, entropy_mean)).detach()
+
+    def _encoder_update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> torch.Tensor:
+        """:meth:`_update_encoder` without host syncs; the means of _ENCODER_LOGS as a device tensor."""
+        cfg = self.objective_config
+        batch, m = states.shape[0], cfg.encoder_mini_batches
+        self._check_encoder_mini_batches(batch)
+        data = torch.cat((states, next_states, skills), dim=1)
+        self._encoder_sums.zero_()
+        for _ in range(cfg.encoder_epochs):
+            order = torch.randperm(batch, device=self.device)
+            for i in range(m):
+                self._encoder_minibatch(data, order[i * batch // m : (i + 1) * batch // m])
+        return self._encoder_sums / (cfg.encoder_epochs * m)
+
+    def _encoder_step(self, batch: torch.Tensor) -> None:
+        """One encoder step and one dual step on rows of (s, s′, z) (the stock loop body, one GPU)."""
+        width = self._state_dim
+        s, s_next, z = batch[:, :width], batch[:, width : 2 * width], batch[:, 2 * width :]
+        dphi = self.encoder.transition(s, s_next)
+        terms = self.objective.encoder_loss(dphi, z, s, s_next, self.lagrange.value)
+        self.encoder_optimizer.zero_grad()
+        terms.total.backward()
+        self.encoder_optimizer.step()
+        mean_constraint = terms.constraint.mean().detach()
+        self.lagrange.step(mean_constraint)
+        self._encoder_sums += torch.stack((
+            terms.total.detach(),
+            terms.objective.detach(),
+            mean_constraint,
+            (terms.constraint < 0).float().mean(),
+            self.objective.skill_error(dphi.detach(), z).mean(),
+        ))
 
     # ----------------------------------------------------------------------------------------------
     # Modes, checkpoints, distribution
@@ -177,11 +423,13 @@ class SkillPPO(PPO):
         self.encoder.eval()
 
     def save(self) -> dict:
+        """As PPO's, plus the encoder, λ and their optimisers; optimiser states in the stock Adam layout."""
         saved = super().save()
+        saved["optimizer_state_dict"] = plain_optimizer_state(saved["optimizer_state_dict"])
         saved["encoder_state_dict"] = self.encoder.state_dict()
-        saved["encoder_optimizer_state_dict"] = self.encoder_optimizer.state_dict()
+        saved["encoder_optimizer_state_dict"] = plain_optimizer_state(self.encoder_optimizer.state_dict())
         saved["lagrange_state_dict"] = self.lagrange.state_dict()
-        saved["lagrange_optimizer_state_dict"] = self.lagrange.optimizer.state_dict()
+        saved["lagrange_optimizer_state_dict"] = plain_optimizer_state(self.lagrange.optimizer.state_dict())
         return saved
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
@@ -193,6 +441,15 @@ class SkillPPO(PPO):
             if load_cfg is None or load_cfg.get("optimizer"):
                 self.encoder_optimizer.load_state_dict(loaded_dict["encoder_optimizer_state_dict"])
                 self.lagrange.optimizer.load_state_dict(loaded_dict["lagrange_optimizer_state_dict"])
+        if self.fast_update:
+            self.learning_rate = float(self.learning_rate)
+            self._lr.fill_(self.learning_rate)
+            make_fused(self.optimizer, self._capturable, lr=self._lr)
+            make_fused(self.encoder_optimizer, self._capturable)
+            make_fused(self.lagrange.optimizer, self._capturable)
+            # Loading replaced the optimiser state tensors the captured graphs read.
+            self._policy_minibatch.reset()
+            self._encoder_minibatch.reset()
         return load_iteration
 
     def broadcast_parameters(self) -> None:
@@ -206,7 +463,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int) -> dict:
 
     Keys: ``num_steps_per_env``, ``save_interval``, ``obs_groups`` (actor ← policy, critic ← critic),
     ``check_for_nan``, ``algorithm`` (``class_name`` = this module's :class:`SkillPPO`, the PPO table of
-    :class:`csd.config.PPOConfig`, and ``skill_cfg``), ``actor`` and ``critic`` (rsl-rl ``MLPModel``,
+    :class:`csd.config.PPOConfig`, its learning-path switches and ``skill_cfg``), ``actor`` and ``critic`` (rsl-rl ``MLPModel``,
     ELU, the Gaussian action distribution on the actor).
     """
     p = cfg.ppo
@@ -229,6 +486,8 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int) -> dict:
             "use_clipped_value_loss": p.use_clipped_value_loss,
             "schedule": p.schedule,
             "desired_kl": p.desired_kl,
+            "fast_update": p.fast_update,
+            "cuda_graphs": p.cuda_graphs,
             "skill_cfg": {"skill": to_dict(cfg.skill), "objective": to_dict(cfg.objective), "episode_length": episode_length},
         },
         "actor": {

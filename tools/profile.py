@@ -10,23 +10,36 @@ and graph capture:
   (pd, solver and contacts split out of physics); times are per 50 Hz step.
 * per kernel (CUDA only): Warp's CUDA activity timing over the ungraphed steps, top kernels by time.
 
+With a skill-discovery method (``--method ours|lsd|metra``) it also profiles training on the same
+worlds, with a :class:`train.runner.SkillRunner` (``train``):
+
+* the full iteration (collect ``num_steps_per_env`` steps, returns, PPO update, encoder update), as
+  ``SkillRunner.learn`` runs it, after warm-up iterations (graph captures);
+* per stage: the runner's loop body run stage by stage with a device synchronisation between stages,
+  the env step split as above (ungraphed), the learning stages as they run (graphed where they are).
+  ``encoder_reward`` is the intrinsic reward inside ``process_env_step``, ``storage`` the rest of it;
+  ``update_other`` is what ``update`` does outside the PPO and encoder updates (checks, the final
+  read-back). Times are per iteration and per 50 Hz step.
+
 Used by ``csd profile``; ``python -m tools.profile --help`` runs it directly.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import sys
 import time
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 
 import torch
 import warp as wp
 
-from csd.config import EnvConfig
+from csd.config import METHODS, EnvConfig, TrainConfig
 
 
 def _sync(device: str) -> None:
@@ -45,6 +58,75 @@ def _time(fn: Callable[[], None], steps: int, device: str) -> float:
     return (time.perf_counter() - t0) / steps
 
 
+class _StageClock:
+    """Synchronised wall time of named, possibly nested stages; a stage's time excludes its sub-stages."""
+
+    def __init__(self, device: str, divisor: int) -> None:
+        self.device = device
+        self.divisor = divisor
+        self.ms: dict[str, float] = defaultdict(float)
+        self._children: list[float] = []
+
+    @contextlib.contextmanager
+    def __call__(self, name: str) -> Iterator[None]:
+        _sync(self.device)
+        self._children.append(0.0)
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            _sync(self.device)
+            elapsed = time.perf_counter() - t0
+            inner = self._children.pop()
+            self.ms[name] += 1e3 * (elapsed - inner) / self.divisor
+            if self._children:
+                self._children[-1] += elapsed
+
+
+def _stage_table(stages_ms: dict[str, float], total_ms: float, num_envs: int, steps_per_unit: int = 1) -> dict:
+    """Per stage: ms per step, µs per step per world, share of ``total_ms`` (stage times are per unit of
+    ``steps_per_unit`` policy steps: 1 for the env, ``num_steps_per_env`` for a training iteration)."""
+    out = {}
+    for name, ms in stages_ms.items():
+        row = {
+            "ms_per_step": ms / steps_per_unit,
+            "us_per_step_per_world": 1e3 * ms / steps_per_unit / num_envs,
+            "share": ms / total_ms if total_ms > 0 else 0.0,
+        }
+        if steps_per_unit != 1:
+            row = {"ms_per_iteration": ms} | row
+        out[name] = row
+    return out
+
+
+@dataclass
+class TrainProfile:
+    method: str
+    fast_update: bool
+    steps_per_iteration: int
+    iterations: int
+    train_steps_per_s: float
+    total_ms_per_iteration: float
+    stages_ms_per_iteration: dict[str, float]
+    peak_mem_bytes_per_world: float | None
+
+    def to_dict(self, num_envs: int, raw_steps_per_s: float) -> dict:
+        total = self.total_ms_per_iteration
+        return {
+            "method": self.method,
+            "fast_update": self.fast_update,
+            "steps_per_iteration": self.steps_per_iteration,
+            "iterations": self.iterations,
+            "train_env_steps_per_s": self.train_steps_per_s,
+            "train_over_raw": self.train_steps_per_s / raw_steps_per_s,
+            "ms_per_iteration": 1e3 * num_envs * self.steps_per_iteration / self.train_steps_per_s,
+            "total_ms_per_iteration": total,
+            "total_ms_per_step": total / self.steps_per_iteration,
+            "stages": _stage_table(self.stages_ms_per_iteration, total, num_envs, self.steps_per_iteration),
+            "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
+        }
+
+
 @dataclass
 class Profile:
     num_envs: int
@@ -55,27 +137,125 @@ class Profile:
     stages_ms: dict[str, float]
     kernels: list[dict]
     peak_mem_bytes_per_world: float | None
+    train: TrainProfile | None = None
 
     def to_dict(self) -> dict:
         total = self.total_ms
-        return {
+        out = {
             "num_envs": self.num_envs,
             "device": self.device,
             "raw_env_steps_per_s": self.raw_steps_per_s,
             "env_steps_per_s": self.env_steps_per_s,
             "env_over_raw": self.env_steps_per_s / self.raw_steps_per_s,
             "total_ms_per_step": total,
-            "stages": {
-                name: {
-                    "ms_per_step": ms,
-                    "us_per_step_per_world": 1e3 * ms / self.num_envs,
-                    "share": ms / total if total > 0 else 0.0,
-                }
-                for name, ms in self.stages_ms.items()
-            },
+            "stages": _stage_table(self.stages_ms, total, self.num_envs),
             "top_kernels": self.kernels,
             "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
         }
+        if self.train is not None:
+            out["train"] = self.train.to_dict(self.num_envs, self.raw_steps_per_s)
+        return out
+
+
+def _env_step_stages(env, actions: torch.Tensor, timed: Callable[[str], contextlib.AbstractContextManager]) -> None:
+    """One ``env.step(actions)``, ungraphed, each stage under ``timed`` (physics split into pd, solver, contacts)."""
+    c = env.cfg.control
+    with env._on_stream():
+        with timed("actions"):
+            env._actions_t.copy_(actions)
+        for name, fn in env.stages:
+            if name != "physics":
+                with timed(name):
+                    fn()
+                continue
+            with timed("pd"):
+                env.apply_actions()
+            for _ in range(c.substeps):
+                with timed("pd"):
+                    env.substep_pd()
+                with timed("solver"):
+                    env.substep_solver()
+            with timed("contacts"):
+                env.scene.update_contacts()
+
+
+def _peak_bytes_per_world(device: str, num_envs: int) -> float:
+    """Warp's mempool high-water mark (since the process started) plus torch's peak (since its last reset)."""
+    warp_peak = wp.get_mempool_used_mem_high(device) if wp.is_mempool_enabled(device) else 0
+    return (warp_peak + torch.cuda.max_memory_allocated(device)) / num_envs
+
+
+def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 2) -> TrainProfile:
+    """Profile training ``cfg.env.num_envs`` worlds with ``cfg``'s method on ``device`` over ``iterations``
+    iterations (after ``warmup`` iterations), then split ``iterations`` more iterations by stage."""
+    from rsl_rl.utils import check_nan
+
+    from csd.env import make_env
+    from csd.skills import SkillSampler
+    from train.runner import SkillRunner, _EpisodeStats, variant_env
+
+    if iterations <= 0:
+        raise ValueError(f"iterations must be > 0, got {iterations}")
+    cuda = device.startswith("cuda")
+    if cuda:
+        torch.cuda.reset_peak_memory_stats(device)
+    cfg = replace(cfg, env=variant_env(cfg.env, cfg.variant), device=device)
+    torch.manual_seed(cfg.seed)
+    env = make_env(cfg, device)
+    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, cfg.seed, env.device)
+    env.set_skill_sampler(sampler)
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models; stdout carries the report
+        runner = SkillRunner(env, cfg, None, device, sampler)
+    alg, steps = runner.alg, cfg.ppo.num_steps_per_env
+
+    def learn(n: int) -> float:
+        with contextlib.redirect_stderr(io.StringIO()):  # the runner's progress bar
+            _sync(device)
+            t0 = time.perf_counter()
+            runner.learn(n)
+            _sync(device)
+        return (time.perf_counter() - t0) / n
+
+    learn(warmup)
+    iteration_s = learn(iterations)
+
+    clock = _StageClock(device, iterations)
+    alg.stage_timer = clock
+    obs = env.get_observations().to(runner.device)
+    _sync(device)
+    t_all = time.perf_counter()
+    for _ in range(iterations):
+        episodes = _EpisodeStats()
+        with torch.inference_mode():
+            for _ in range(steps):
+                with clock("act"):
+                    actions = alg.act(obs)
+                _env_step_stages(env, actions.to(env.device), clock)
+                obs, rewards, dones, extras = env._obs_t[env._parity], env._reward_t, env._done_t, env._extras
+                if runner.cfg.get("check_for_nan", True):
+                    with clock("check_nan"):
+                        check_nan(obs, rewards, dones)
+                with clock("storage"):
+                    alg.process_env_step(obs, rewards, dones, extras)
+                with clock("episode_stats"):
+                    episodes.add(extras.get("log", {}), dones)
+            with clock("returns"):
+                alg.compute_returns(obs)
+        with clock("update_other"):
+            alg.update()
+        with clock("episode_stats"):
+            episodes.means()
+    total_s = (time.perf_counter() - t_all) / iterations
+    return TrainProfile(
+        method=cfg.objective.method,
+        fast_update=alg.fast_update,
+        steps_per_iteration=steps,
+        iterations=iterations,
+        train_steps_per_s=env.num_envs * steps / iteration_s,
+        total_ms_per_iteration=1e3 * total_s,
+        stages_ms_per_iteration=dict(clock.ms),
+        peak_mem_bytes_per_world=_peak_bytes_per_world(device, env.num_envs) if cuda else None,
+    )
 
 
 def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: int = 15) -> Profile:
@@ -126,32 +306,14 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
     env.reset_all()
 
     # Stage split, ungraphed, synchronised between stages.
-    stage_ms: dict[str, float] = defaultdict(float)
+    clock = _StageClock(device, steps)
     kernel_s: dict[str, float] = defaultdict(float)
     kernel_n: dict[str, int] = defaultdict(int)
-
-    def timed(name: str, fn: Callable[[], object]) -> None:
-        _sync(device)
-        t0 = time.perf_counter()
-        fn()
-        _sync(device)
-        stage_ms[name] += 1e3 * (time.perf_counter() - t0) / steps
-
     if cuda:
         wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_KERNEL_BUILTIN)
     t_all = time.perf_counter()
     for _ in range(steps):
-        with stream_ctx():
-            timed("actions", lambda: env._actions_t.copy_(actions))
-            for name, fn in env.stages:
-                if name != "physics":
-                    timed(name, fn)
-                    continue
-                timed("pd", env.apply_actions)
-                for _ in range(c.substeps):
-                    timed("pd", env.substep_pd)
-                    timed("solver", env.substep_solver)
-                timed("contacts", env.scene.update_contacts)
+        _env_step_stages(env, actions, clock)
     total_s = (time.perf_counter() - t_all) / steps
     if cuda:
         for r in wp.timing_end():
@@ -161,32 +323,35 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
         ({"name": k, "ms_per_step": 1e3 * v / steps, "launches_per_step": kernel_n[k] / steps} for k, v in kernel_s.items()),
         key=lambda r: -r["ms_per_step"],
     )[:top]
-    peak = None
-    if cuda:
-        warp_peak = wp.get_mempool_used_mem_high(device) if wp.is_mempool_enabled(device) else 0
-        peak = (warp_peak + torch.cuda.max_memory_allocated(device)) / env.num_envs
+    peak = _peak_bytes_per_world(device, env.num_envs) if cuda else None
     return Profile(
         num_envs=env.num_envs,
         device=device,
         raw_steps_per_s=env.num_envs / raw_s,
         env_steps_per_s=env.num_envs / env_s,
         total_ms=1e3 * total_s,
-        stages_ms=dict(stage_ms),
+        stages_ms=dict(clock.ms),
         kernels=kernels,
         peak_mem_bytes_per_world=peak,
     )
 
 
 def format_table(profiles: Sequence[Profile]) -> str:
-    lines = [
-        f"{'worlds':>8} {'raw steps/s':>14} {'env steps/s':>14} {'env/raw':>8} {'ms/step':>9}",
-    ]
+    train = all(p.train is not None for p in profiles) and bool(profiles)
+    head = f"{'worlds':>8} {'raw steps/s':>14} {'env steps/s':>14} {'env/raw':>8} {'ms/step':>9}"
+    if train:
+        head += f" {'train steps/s':>14} {'train/raw':>9} {'ms/iter':>9}"
+    lines = [head]
     for p in profiles:
         d = p.to_dict()
-        lines.append(
+        line = (
             f"{p.num_envs:>8} {p.raw_steps_per_s:>14,.0f} {p.env_steps_per_s:>14,.0f} {d['env_over_raw']:>8.3f} "
             f"{1e3 * p.num_envs / p.env_steps_per_s:>9.3f}"
         )
+        if train:
+            t = d["train"]
+            line += f" {t['train_env_steps_per_s']:>14,.0f} {t['train_over_raw']:>9.3f} {t['ms_per_iteration']:>9.2f}"
+        lines.append(line)
     for p in profiles:
         d = p.to_dict()
         lines.append(f"\nstages at {p.num_envs} worlds (ungraphed, synchronised; total {p.total_ms:.3f} ms/step)")
@@ -199,13 +364,45 @@ def format_table(profiles: Sequence[Profile]) -> str:
                 lines.append(f"    {k['ms_per_step']:8.3f} ms  ×{k['launches_per_step']:<5.0f} {k['name']}")
         if p.peak_mem_bytes_per_world is not None:
             lines.append(f"  peak device memory: {p.peak_mem_bytes_per_world / 1024:.1f} KiB per world")
+        if p.train is not None:
+            t = d["train"]
+            path = "fast" if t["fast_update"] else "stock"
+            lines.append(
+                f"\ntraining stages at {p.num_envs} worlds ({t['method']}, {path} update, {t['steps_per_iteration']} steps "
+                f"per iteration; synchronised; total {t['total_ms_per_iteration']:.2f} ms/iteration)"
+            )
+            lines.append(f"  {'stage':<14} {'ms/iter':>9} {'ms/step':>9} {'µs/step/world':>14} {'share':>7}")
+            for name, s in t["stages"].items():
+                lines.append(
+                    f"  {name:<14} {s['ms_per_iteration']:>9.3f} {s['ms_per_step']:>9.3f} "
+                    f"{s['us_per_step_per_world']:>14.3f} {100 * s['share']:>6.1f}%"
+                )
+            if t["peak_mem_bytes_per_world"] is not None:
+                lines.append(f"  peak device memory (training): {t['peak_mem_bytes_per_world'] / 1024:.1f} KiB per world")
     return "\n".join(lines)
 
 
 def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", out: str | None = None,
-        cfg: EnvConfig | None = None) -> list[Profile]:
-    base = cfg or EnvConfig()
-    profiles = [profile_env(replace(base, num_envs=n), device, steps) for n in num_envs]
+        cfg: EnvConfig | TrainConfig | None = None, method: str | None = None, iterations: int = 3) -> list[Profile]:
+    """Profile each world count; with ``method`` (or a :class:`TrainConfig` as ``cfg``) training too.
+
+    ``cfg``: the env settings (an :class:`EnvConfig`) or a whole training config whose env, network
+    and update settings are profiled; ``method`` overrides its objective. ``iterations``: training
+    iterations measured (and as many split by stage), after two warm-up iterations.
+    """
+    if method is not None and method not in METHODS:
+        raise ValueError(f"--method: unknown method {method!r}; known: {', '.join(METHODS)}")
+    train_cfg = cfg if isinstance(cfg, TrainConfig) else None
+    if method is not None:
+        train_cfg = train_cfg or TrainConfig(env=cfg or EnvConfig())
+        train_cfg = replace(train_cfg, objective=replace(train_cfg.objective, method=method))
+    base = train_cfg.env if train_cfg is not None else cfg or EnvConfig()
+    profiles = []
+    for n in num_envs:
+        p = profile_env(replace(base, num_envs=n), device, steps)
+        if train_cfg is not None:
+            p.train = profile_train(replace(train_cfg, env=replace(base, num_envs=n)), device, iterations)
+        profiles.append(p)
     text = json.dumps([p.to_dict() for p in profiles], indent=2) if fmt == "json" else format_table(profiles)
     if out:
         with open(out, "w") as f:
@@ -214,15 +411,34 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
     return profiles
 
 
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of ``csd profile`` (and of ``python -m tools.profile``)."""
+    p.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096, 16384], help="world counts")
+    p.add_argument("--steps", type=int, default=50, help="policy steps measured per world count")
+    p.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu",
+                   help="warp/torch device (default: cuda:0 when present, else cpu)")
+    p.add_argument("--format", choices=("table", "json"), default="table")
+    p.add_argument("--out", default=None, help="also write the report to this file")
+    p.add_argument("--config", default=None, help="run config.json (a TrainConfig) whose settings to profile")
+    p.add_argument("--method", choices=METHODS, default=None,
+                   help="also profile full training iterations with this skill-discovery objective")
+    p.add_argument("--iterations", type=int, default=3,
+                   help="training iterations measured (and as many split by stage), after 2 warm-up ones")
+
+
+def run_from_args(a: argparse.Namespace) -> list[Profile]:
+    from csd.config import load
+
+    cfg = load(TrainConfig, a.config) if a.config else None
+    if cfg is not None and a.method is None:
+        cfg = cfg.env
+    return run(a.num_envs, a.steps, a.device, a.format, a.out, cfg=cfg, method=a.method, iterations=a.iterations)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096, 16384])
-    p.add_argument("--steps", type=int, default=50)
-    p.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
-    p.add_argument("--format", choices=("table", "json"), default="table")
-    p.add_argument("--out", default=None)
-    a = p.parse_args(argv)
-    run(a.num_envs, a.steps, a.device, a.format, a.out)
+    add_arguments(p)
+    run_from_args(p.parse_args(argv))
     return 0
 
 

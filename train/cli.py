@@ -35,10 +35,9 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _profile(args: argparse.Namespace) -> None:
-    from tools.profile import run
+    from tools.profile import run_from_args
 
-    base = C.load(C.TrainConfig, args.config).env if args.config else C.EnvConfig()
-    run(args.num_envs, args.steps, args.device, args.format, args.out, cfg=base)
+    run_from_args(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,12 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.set_defaults(func=_train)
 
     prof = sub.add_parser("profile", help="env throughput vs raw Newton stepping, per stage and per kernel")
-    prof.add_argument("--num-envs", type=int, nargs="+", default=[1024, 4096, 16384], help="world counts")
-    prof.add_argument("--steps", type=int, default=50, help="policy steps measured per world count")
-    prof.add_argument("--device", default="cuda:0", help="warp/torch device (default: cuda:0)")
-    prof.add_argument("--format", choices=("table", "json"), default="table")
-    prof.add_argument("--out", default=None, help="also write the report to this file")
-    prof.add_argument("--config", default=None, help="run config.json whose env settings to profile")
+    from tools.profile import add_arguments as add_profile_arguments
+
+    add_profile_arguments(prof)
     prof.set_defaults(func=_profile)
 
     from train.evaluate import add_parser as add_eval_parser

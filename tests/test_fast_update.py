@@ -1,0 +1,225 @@
+"""The fast learning path computes what the stock path computes: rsl-rl's PPO update and the encoder update.
+
+Both paths update the same point-mass runner from the same weights on the same rollouts (collected
+once, by the stock runner, and copied), with the same permutations (``torch.randperm`` is replaced by
+a fixed list, since the stock PPO update also draws action samples it discards and so shifts the
+random stream). Mini-batches of uneven sizes (160 rows into 3) make the graphed path capture one
+graph per size.
+
+φ's output bias is left out of the weight comparison: it cancels in Δφ = φ(s′) − φ(s), so its exact
+gradient is 0 and the computed one is rounding noise, which Adam scales up to steps of about the
+learning rate whatever the path. It has no effect on any loss, which are all compared.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import itertools
+import math
+
+import pytest
+import torch
+
+from csd import config as C
+from csd.fast_update import LR_MIN, adaptive_learning_rate
+from csd.pointmass import PointMassEnv
+from csd.skills import SkillSampler
+from train.runner import SkillRunner
+
+ENVS = 16
+STEPS = 10
+EPISODE = 7  # episodes end inside the rollout, so time-out bootstrapping is in the data
+ITERATIONS = 2
+
+CASES = [("ours", "adaptive", 8e-3), ("lsd", "adaptive", 1e-7), ("metra", "fixed", 8e-3)]
+
+
+def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, graphs: bool = True) -> C.TrainConfig:
+    return C.TrainConfig(
+        seed=0,
+        skill=C.SkillConfig(encoder_hidden=(32, 16)),
+        objective=C.ObjectiveConfig(method=method, encoder_epochs=3, encoder_mini_batches=3),
+        ppo=C.PPOConfig(actor_hidden=(32, 16), critic_hidden=(32, 16), num_steps_per_env=STEPS, num_learning_epochs=4,
+                        num_mini_batches=3, schedule=schedule, desired_kl=desired_kl, fast_update=fast,
+                        cuda_graphs=graphs),
+    )
+
+
+def _runner(cfg: C.TrainConfig, device: str) -> SkillRunner:
+    torch.manual_seed(0)
+    env = PointMassEnv(ENVS, episode_length=EPISODE, device=device)
+    env.set_skill_sampler(SkillSampler(2, 50.0, 0, device))
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
+        runner = SkillRunner(env, cfg, None, device)
+    runner.alg.train_mode()
+    return runner
+
+
+class _FixedPermutations:
+    """Stands in for ``torch.randperm``: the k-th call returns the k-th of a fixed list of permutations."""
+
+    def __init__(self, n: int) -> None:
+        g = torch.Generator().manual_seed(123)
+        self.perms = [torch.randperm(n, generator=g) for _ in range(64)]
+        self.calls = itertools.count()
+
+    def __call__(self, n: int, *args, device=None, **kwargs) -> torch.Tensor:
+        perm = self.perms[next(self.calls)]
+        assert perm.numel() == n
+        return perm.to(device)
+
+
+def _collect(runner: SkillRunner, seed: int) -> None:
+    """One rollout into the runner's storage, with seeded action noise, and its returns."""
+    alg, env = runner.alg, runner.env
+    torch.manual_seed(seed)
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(STEPS):
+            actions = alg.act(obs)
+            obs, rewards, dones, extras = env.step(actions)
+            alg.process_env_step(obs, rewards, dones, extras)
+        alg.compute_returns(obs)
+
+
+def _copy_rollout(src: SkillRunner, dst: SkillRunner) -> None:
+    s, d = src.alg.storage, dst.alg.storage
+    for name in ("observations", "actions", "rewards", "dones", "values", "actions_log_prob", "returns", "advantages"):
+        setattr(d, name, getattr(s, name).clone())
+    d.distribution_params = tuple(p.clone() for p in s.distribution_params)
+    d.step = s.step
+    dst.alg.next_states.copy_(src.alg.next_states)
+    dst.alg._reward_sums.copy_(src.alg._reward_sums)
+
+
+def _train(runners: dict[str, SkillRunner], monkeypatch) -> dict[str, tuple[list[dict], list[float], list[float]]]:
+    """ITERATIONS × (a rollout of the first runner, copied to the others; an update of each). Per runner: the
+    loss dicts, the learning rate before each PPO step and λ after each dual step."""
+    logs = {}
+    for name, runner in runners.items():
+        alg, lrs, lams = runner.alg, [], []
+        alg.optimizer.register_step_pre_hook(lambda opt, *_, lrs=lrs: lrs.append(float(opt.param_groups[0]["lr"])))
+        alg.lagrange.optimizer.register_step_post_hook(lambda *_, alg=alg, lams=lams: lams.append(float(alg.lagrange.value)))
+        logs[name] = ([], lrs, lams)
+    first, *others = runners.values()
+    for it in range(ITERATIONS):
+        _collect(first, seed=10 + it)
+        for runner in others:
+            _copy_rollout(first, runner)
+        for name, runner in runners.items():
+            monkeypatch.setattr(torch, "randperm", _FixedPermutations(ENVS * STEPS))
+            logs[name][0].append(runner.alg.update())
+            monkeypatch.undo()
+    return logs
+
+
+def _weights(runner: SkillRunner) -> dict[str, torch.Tensor]:
+    alg = runner.alg
+    out = {}
+    for name, module in (("actor", alg.actor), ("critic", alg.critic), ("encoder", alg.encoder), ("lagrange", alg.lagrange)):
+        out |= {f"{name}.{k}": v.detach().cpu().clone() for k, v in module.state_dict().items()}
+    del out[f"encoder.mlp.{len(alg.encoder.mlp) - 1}.bias"]  # see the module docstring
+    return out
+
+
+def _assert_same_training(a, b, wa, wb, atol: float) -> None:
+    (losses_a, lrs_a, lams_a), (losses_b, lrs_b, lams_b) = a, b
+    for la, lb in zip(losses_a, losses_b, strict=True):
+        assert la.keys() == lb.keys()
+        for key in la:
+            assert math.isclose(la[key], lb[key], rel_tol=1e-4, abs_tol=atol), (key, la[key], lb[key])
+    torch.testing.assert_close(torch.tensor(lrs_a), torch.tensor(lrs_b), rtol=1e-6, atol=0.0)
+    torch.testing.assert_close(torch.tensor(lams_a), torch.tensor(lams_b), rtol=1e-5, atol=0.0)
+    assert wa.keys() == wb.keys()
+    for key in wa:
+        torch.testing.assert_close(wa[key], wb[key], rtol=0.0, atol=atol, msg=key)
+
+
+@pytest.mark.parametrize("method, schedule, desired_kl", CASES)
+def test_fast_update_matches_rsl_rl_and_the_stock_encoder_update(method, schedule, desired_kl, monkeypatch):
+    stock, fast = (_runner(_cfg(method, schedule, desired_kl, fast), "cpu") for fast in (False, True))
+    assert not stock.alg.fast_update and fast.alg.fast_update, fast.alg.fast_update_fallback
+    start = _weights(stock)
+    logs = _train({"stock": stock, "fast": fast}, monkeypatch)
+    a, b = logs["stock"], logs["fast"]
+    wa, wb = _weights(stock), _weights(fast)
+    _assert_same_training(a, b, wa, wb, atol=1e-5)
+    assert math.isclose(stock.alg.learning_rate, fast.alg.learning_rate, rel_tol=1e-6)
+    # Not trivially equal: every part moved, and the adaptive schedule moved the learning rate.
+    for part in ("actor.mlp", "critic.mlp", "encoder", "lagrange", "actor.obs_normalizer", "critic.obs_normalizer"):
+        assert any(not torch.equal(start[k], wa[k]) for k in wa if k.startswith(part)), part
+    lrs = a[1]
+    assert len(lrs) == ITERATIONS * 4 * 3
+    if schedule == "adaptive":
+        assert len(set(lrs)) > 2
+    if desired_kl < 1e-6:
+        assert min(lrs) == pytest.approx(LR_MIN)  # the floor
+    if schedule == "fixed":
+        assert lrs == pytest.approx([1e-3] * len(lrs))
+
+
+def _rsl_rl_rule(lr: float, kl: float, desired_kl: float) -> float:
+    """rsl-rl's PPO.update, written out on floats."""
+    if kl > desired_kl * 2.0:
+        return max(1e-5, lr / 1.5)
+    if kl < desired_kl / 2.0 and kl > 0.0:
+        return min(1e-2, lr * 1.5)
+    return lr
+
+
+def test_adaptive_learning_rate_is_rsl_rls_rule():
+    g = torch.Generator().manual_seed(0)
+    desired = 8e-3
+    lr = torch.exp(torch.empty(4000).uniform_(math.log(5e-6), math.log(3e-2), generator=g))
+    kl = torch.empty(4000).uniform_(0.0, 4 * desired, generator=g)
+    kl[:50] = 0.0
+    kl[50:100] = desired / 2.0
+    kl[100:150] = 2.0 * desired
+    kl[150:200] = -1e-3
+    got = torch.stack([adaptive_learning_rate(l, k, desired) for l, k in zip(lr, kl)])
+    # The thresholds as float32 compares them (a float32 KL against a double threshold rounds it).
+    want = torch.tensor([_rsl_rl_rule(float(l), float(k), float(torch.tensor(desired, dtype=torch.float32)))
+                         for l, k in zip(lr, kl)], dtype=torch.float64)
+    torch.testing.assert_close(got.double(), want, rtol=1e-6, atol=0.0)
+    assert (got > lr).any() and (got < lr).any() and (got == lr).any()
+
+
+def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, monkeypatch):
+    fast = _runner(_cfg("ours", "adaptive", 8e-3, fast=True), "cpu")
+    _train({"fast": fast}, monkeypatch)
+    path = tmp_path / "model.pt"
+    fast.save(path)
+    saved = torch.load(path, weights_only=False)
+    for key in ("optimizer_state_dict", "encoder_optimizer_state_dict", "lagrange_optimizer_state_dict"):
+        (group,) = saved[key]["param_groups"]
+        assert isinstance(group["lr"], float) and group["fused"] is None and group["capturable"] is False, key
+        assert all(s["step"].device.type == "cpu" for s in saved[key]["state"].values()), key
+    assert saved["optimizer_state_dict"]["param_groups"][0]["lr"] == fast.alg.learning_rate
+    for flag in (False, True):
+        other = _runner(_cfg("ours", "adaptive", 8e-3, fast=flag), "cpu")
+        other.load(path)
+        assert other.alg.learning_rate == fast.alg.learning_rate
+        group = other.alg.optimizer.param_groups[0]
+        if flag:
+            assert group["lr"] is other.alg._lr and group["fused"] and float(other.alg._lr) == fast.alg.learning_rate
+        for key, value in _weights(fast).items():
+            torch.testing.assert_close(_weights(other)[key], value, rtol=0.0, atol=0.0, msg=key)
+        _train({"other": other}, monkeypatch)  # the loaded optimisers step
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
+@pytest.mark.parametrize("method, schedule, desired_kl", CASES)
+def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedule, desired_kl, monkeypatch):
+    runners = {
+        name: _runner(_cfg(method, schedule, desired_kl, fast=fast, graphs=graphs), "cuda")
+        for name, fast, graphs in (("stock", False, False), ("eager", True, False), ("graphed", True, True))
+    }
+    runs = _train(runners, monkeypatch)
+    weights = {name: _weights(r) for name, r in runners.items()}
+    # One graph per mini-batch size (53 and 54 rows), captured once and replayed.
+    assert len(runners["graphed"].alg._policy_minibatch._graphs) == 2
+    assert len(runners["graphed"].alg._encoder_minibatch._graphs) == 2
+    assert not runners["eager"].alg._policy_minibatch._graphs
+    _assert_same_training(runs["eager"], runs["graphed"], weights["eager"], weights["graphed"], atol=1e-6)
+    _assert_same_training(runs["stock"], runs["graphed"], weights["stock"], weights["graphed"], atol=1e-5)
