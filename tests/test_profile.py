@@ -29,7 +29,7 @@ def test_profile_json_on_cpu(tmp_path, capsys):
     assert p["env_over_raw"] == p["env_steps_per_s"] / p["raw_env_steps_per_s"]
 
 
-TRAIN_STAGES = STAGES | {"act", "check_nan", "encoder_reward", "storage", "episode_stats", "returns", "ppo_update",
+TRAIN_STAGES = STAGES | {"act", "check_finite", "encoder_reward", "storage", "episode_stats", "returns", "ppo_update",
                          "encoder_update", "update_other"}
 
 

@@ -188,8 +188,6 @@ def _peak_bytes_per_world(device: str, num_envs: int) -> float:
 def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 2) -> TrainProfile:
     """Profile training ``cfg.env.num_envs`` worlds with ``cfg``'s method on ``device`` over ``iterations``
     iterations (after ``warmup`` iterations), then split ``iterations`` more iterations by stage."""
-    from rsl_rl.utils import check_nan
-
     from csd.env import make_env
     from csd.skills import SkillSampler
     from train.runner import SkillRunner, _EpisodeStats, variant_env
@@ -226,6 +224,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     t_all = time.perf_counter()
     for _ in range(iterations):
         episodes = _EpisodeStats()
+        finite = torch.ones((), dtype=torch.bool, device=runner.device)
         with torch.inference_mode():
             for _ in range(steps):
                 with clock("act"):
@@ -233,12 +232,14 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
                 _env_step_stages(env, actions.to(env.device), clock)
                 obs, rewards, dones, extras = env._obs_t[env._parity], env._reward_t, env._done_t, env._extras
                 if runner.cfg.get("check_for_nan", True):
-                    with clock("check_nan"):
-                        check_nan(obs, rewards, dones)
+                    with clock("check_finite"):
+                        finite &= torch.isfinite(rewards).all() & torch.isfinite(obs["policy"]).all()
                 with clock("storage"):
                     alg.process_env_step(obs, rewards, dones, extras)
                 with clock("episode_stats"):
                     episodes.add(extras.get("log", {}), dones)
+            with clock("check_finite"):
+                bool(finite)
             with clock("returns"):
                 alg.compute_returns(obs)
         with clock("update_other"):

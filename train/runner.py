@@ -20,7 +20,6 @@ from pathlib import Path
 import torch
 from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
-from rsl_rl.utils import check_nan
 from tqdm import tqdm
 
 from csd.config import EnvConfig, TrainConfig, to_dict
@@ -181,15 +180,20 @@ class SkillRunner(OnPolicyRunner):
             for it in range(start, end):
                 t0 = time.perf_counter()
                 episodes = _EpisodeStats()
+                check = self.cfg.get("check_for_nan", True)
+                finite = torch.ones((), dtype=torch.bool, device=self.device)
                 with torch.inference_mode():
                     for _ in range(steps):
                         actions = self.alg.act(obs)
                         obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
-                        if self.cfg.get("check_for_nan", True):
-                            check_nan(obs, rewards, dones)
                         obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
+                        if check:
+                            # On the device: one host read per rollout instead of several per step.
+                            finite &= torch.isfinite(rewards).all() & torch.isfinite(obs["policy"]).all()
                         self.alg.process_env_step(obs, rewards, dones, extras)
                         episodes.add(extras.get("log", {}), dones)
+                    if check and not bool(finite):
+                        raise FloatingPointError(f"non-finite observation or reward in iteration {it}")
                     t1 = time.perf_counter()
                     self.alg.compute_returns(obs)
                 loss_dict = self.alg.update()
