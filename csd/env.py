@@ -123,6 +123,7 @@ class AnymalEnv(VecEnv):
         self._next_state_t = t(self._next_state)
         self._spawn_xy_t = t(self._spawn_xy)
         self.episode_length_buf = t(self._episode_length)
+        self._overflow_bits_t = t(s.overflow_bits)
         self._obs_t = [
             TensorDict({k: t(v) for k, v in bufs.items()} | {"skill": z}, batch_size=[W], device=device)
             for bufs, z in zip(self._obs, self._skills_t, strict=True)
@@ -268,6 +269,8 @@ class AnymalEnv(VecEnv):
         dist = torch.linalg.norm(base_xy - self._spawn_xy_t, dim=1) * done
         log["/episode/distance_mean"] = dist.sum() / count
         log["/episode/distance_max"] = dist.max()
+        # Worlds whose contact or constraint buffers overflowed since construction (sized from the model).
+        log["/solver/overflow_worlds_max"] = (self._overflow_bits_t != 0).sum().float()
         self._extras = {"time_outs": self._time_out_t, "log": log, "next_state": self._next_state_t}
 
     def _reset_done(self) -> None:

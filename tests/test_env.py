@@ -93,6 +93,7 @@ def test_reward_terms_are_named_columns_that_sum_to_the_reward(env):
     for name in rewards.TERMS:
         assert f"/episode_reward/{name}" in extras["log"]
     assert "/episode/distance_mean" in extras["log"]
+    assert float(extras["log"]["/solver/overflow_worlds_max"]) == 0.0
 
 
 def test_masked_reset_changes_only_masked_worlds():
