@@ -19,6 +19,7 @@ import math
 import re
 from pathlib import Path
 
+import mujoco_warp
 import numpy as np
 import warp as wp
 
@@ -197,6 +198,11 @@ class Scene:
             njmax=self.max_constraints_per_world,
             kinematic_switchable_roots=False,
         )
+        # Iteration limits cap the solver's accuracy for a step (hit transiently when a robot falls);
+        # they are not capacity overflows, which stay reported and accumulate in overflow_bits.
+        limits = mujoco_warp.OverflowType.ITERATIONS | mujoco_warp.OverflowType.LS_ITERATIONS
+        opt = self.solver.mjw_model.opt
+        opt.warn_overflow = int(opt.warn_overflow) & ~int(limits)
         self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
         kinds = {newton.solvers.SolverMuJoCo.ObservableKind.OVERFLOW, newton.solvers.SolverBase.ObservableKind.CONTACT_F}
         self.observables = self.solver.observables(kinds, contacts=self.contacts)
