@@ -177,3 +177,23 @@ def test_a_reset_does_not_change_the_skill_of_the_step_that_ended():
     assert torch.equal(held["skill"], old), "the ended step keeps the skill it was taken under"
     assert torch.equal(obs["skill"][0], old[0]) and not torch.equal(obs["skill"][1], old[1])
     assert torch.equal(obs["policy"][:, -2:], obs["skill"])
+
+
+def test_a_non_finite_world_is_reset_alone_counted_and_recovers():
+    env, twin = _env(num_envs=3), _env(num_envs=3)
+    for _ in range(3):
+        env.step(torch.zeros(3, 12))
+        twin.step(torch.zeros(3, 12))
+    wp.to_torch(env.scene.joint_qd_2d)[1, 7] = float("nan")
+    _, rew, done, extras = env.step(torch.zeros(3, 12))
+    twin_obs, _, _, _ = twin.step(torch.zeros(3, 12))
+    assert done.tolist() == [0.0, 1.0, 0.0] and extras["time_outs"].tolist() == [0.0, 0.0, 0.0]
+    assert int(env.nonfinite_resets) == 1
+    assert torch.isfinite(rew).all()
+    kept = [0, 2]
+    assert torch.equal(env.get_observations()["state"][kept], twin_obs["state"][kept]), "other worlds untouched"
+    for _ in range(20):
+        obs, rew, done, _ = env.step(torch.zeros(3, 12))
+        assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
+        assert not done.any()
+    assert int(env.nonfinite_resets) == 1
