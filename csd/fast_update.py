@@ -20,6 +20,8 @@ learning rate, the loss sums) is saved before and put back after them.
 
 from __future__ import annotations
 
+import warnings
+
 from collections.abc import Callable, Iterable, Sequence
 
 import torch
@@ -127,7 +129,11 @@ class MiniBatchStep:
             return
         key = (index.shape[0], data.shape[1])
         if key not in self._graphs:
-            self._graphs[key] = self._capture(data.index_select(0, index))
+            captured = self._capture(data.index_select(0, index))
+            if captured is None:
+                self.step(data.index_select(0, index))
+                return
+            self._graphs[key] = captured
         graph, static = self._graphs[key]
         torch.index_select(data, 0, index, out=static)
         graph.replay()
@@ -136,19 +142,29 @@ class MiniBatchStep:
         """Forget the captured graphs (after the tensors they read were replaced, e.g. by a checkpoint load)."""
         self._graphs.clear()
 
-    def _capture(self, static: torch.Tensor) -> tuple[torch.cuda.CUDAGraph, torch.Tensor]:
+    def _capture(self, static: torch.Tensor) -> tuple[torch.cuda.CUDAGraph, torch.Tensor] | None:
+        """Warm up, capture and restore; ``None`` (and eager steps from then on, with a warning) if the
+        step cannot be captured, so a model that breaks a graph rule still trains, only slower."""
         restore = self._save_state()
-        side = torch.cuda.Stream(device=static.device)
-        side.wait_stream(torch.cuda.current_stream(static.device))
-        with torch.cuda.stream(side):
-            for _ in range(WARMUP_STEPS):
+        try:
+            side = torch.cuda.Stream(device=static.device)
+            side.wait_stream(torch.cuda.current_stream(static.device))
+            with torch.cuda.stream(side):
+                for _ in range(WARMUP_STEPS):
+                    self.step(static)
+            torch.cuda.current_stream(static.device).wait_stream(side)
+            for optimizer in self.optimizers:
+                optimizer.zero_grad(set_to_none=True)
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph):
                 self.step(static)
-        torch.cuda.current_stream(static.device).wait_stream(side)
-        for optimizer in self.optimizers:
-            optimizer.zero_grad(set_to_none=True)
-        graph = torch.cuda.CUDAGraph()
-        with torch.cuda.graph(graph):
-            self.step(static)
+        except RuntimeError as e:
+            torch.cuda.synchronize(static.device)
+            restore()
+            self.graph = False
+            warnings.warn(f"mini-batch step could not be captured as a CUDA graph, running it eagerly: {e}",
+                          RuntimeWarning, stacklevel=3)
+            return None
         restore()
         return graph, static
 
