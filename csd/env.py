@@ -27,6 +27,7 @@ from tensordict import TensorDict
 
 from csd.config import EnvConfig
 from csd.scene import Scene
+from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
 
@@ -132,6 +133,10 @@ class AnymalEnv(VecEnv):
         # Warp work runs on torch's current stream, so torch reads of the views are ordered after it.
         self._stream = wp.stream_from_torch(torch.cuda.current_stream(dev.ordinal)) if dev.is_cuda else None
         self._graph = None
+        # Profiling hooks: off, physics runs launch by launch instead of replaying its CUDA graph;
+        # stage_timer wraps each named stage of step() (csd profile installs a synchronising clock).
+        self.use_graph = True
+        self.stage_timer: StageTimer = untimed
         with self._on_stream():
             self.reset_all()
             if dev.is_cuda:
@@ -144,10 +149,15 @@ class AnymalEnv(VecEnv):
         return self._obs_t[self._parity]
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        self._actions_t.copy_(actions)
         with self._on_stream():
-            for _, stage in self.stages:
-                stage()
+            with self.stage_timer("actions"):
+                self._actions_t.copy_(actions)
+            for name, stage in self.stages:
+                if name == "physics":
+                    stage()  # times its own parts
+                else:
+                    with self.stage_timer(name):
+                        stage()
         return self._obs_t[self._parity], self._reward_t, self._done_t, self._extras
 
     @property
@@ -200,18 +210,24 @@ class AnymalEnv(VecEnv):
     # Stages
 
     def _physics(self) -> None:
-        if self._graph is not None:
-            wp.capture_launch(self._graph)
+        if self._graph is not None and self.use_graph:
+            with self.stage_timer("physics"):
+                wp.capture_launch(self._graph)
         else:
             self.simulate()
 
     def simulate(self) -> None:
         """Action → PD target, ``substeps`` × (PD torques, solver substep), contact update."""
-        self.apply_actions()
+        timer = self.stage_timer
+        with timer("pd"):
+            self.apply_actions()
         for _ in range(self.cfg.control.substeps):
-            self.substep_pd()
-            self.substep_solver()
-        self.scene.update_contacts()
+            with timer("pd"):
+                self.substep_pd()
+            with timer("solver"):
+                self.substep_solver()
+        with timer("contacts"):
+            self.scene.update_contacts()
 
     def apply_actions(self) -> None:
         pd.action_to_target(self._actions, self._q_nom, self.cfg.control.action_scale, self._q_target)

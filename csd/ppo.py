@@ -30,7 +30,6 @@ Two learning paths with the same maths, chosen by ``fast_update`` (:class:`csd.c
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections.abc import Callable
 from typing import TypeVar
@@ -46,17 +45,12 @@ from csd.config import ObjectiveConfig, SkillConfig, TrainConfig, from_dict, to_
 from csd.encoder import SkillEncoder
 from csd.fast_update import MiniBatchStep, adaptive_learning_rate, fused_adam, make_fused, plain_optimizer_state
 from csd.objectives import LagrangeMultiplier, make_objective
+from csd.timing import StageTimer, untimed
 
 _GROUPS = ("policy", "critic", "state", "skill")
 _ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error")
 _T = TypeVar("_T")
 
-StageTimer = Callable[[str], contextlib.AbstractContextManager]
-"""``timer(name)``: a context around one named stage of collection or learning (see ``SkillPPO.stage_timer``)."""
-
-
-def _untimed(name: str) -> contextlib.AbstractContextManager:
-    return contextlib.nullcontext()
 
 
 class SkillPPO(PPO):
@@ -114,7 +108,7 @@ class SkillPPO(PPO):
         self.intrinsic_rewards: torch.Tensor | None = None
         # Sums over the rollout of the per-step means of (intrinsic, extrinsic) reward, on the device.
         self._reward_sums = torch.zeros(2, device=device)
-        self.stage_timer: StageTimer = _untimed
+        self.stage_timer: StageTimer = untimed
         self.fast_update_fallback = self._fast_path_obstacles() if fast_update else ["not asked for"]
         self.fast_update = not self.fast_update_fallback
         if self.fast_update:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-import warp as wp
 
 from csd.config import EnvConfig
 from csd.env import AnymalEnv

@@ -157,26 +157,22 @@ class Profile:
         return out
 
 
-def _env_step_stages(env, actions: torch.Tensor, timed: Callable[[str], contextlib.AbstractContextManager]) -> None:
-    """One ``env.step(actions)``, ungraphed, each stage under ``timed`` (physics split into pd, solver, contacts)."""
-    c = env.cfg.control
-    with env._on_stream():
-        with timed("actions"):
-            env._actions_t.copy_(actions)
-        for name, fn in env.stages:
-            if name != "physics":
-                with timed(name):
-                    fn()
-                continue
-            with timed("pd"):
-                env.apply_actions()
-            for _ in range(c.substeps):
-                with timed("pd"):
-                    env.substep_pd()
-                with timed("solver"):
-                    env.substep_solver()
-            with timed("contacts"):
-                env.scene.update_contacts()
+@contextlib.contextmanager
+def _clocked(clock: _StageClock, *parts) -> Iterator[None]:
+    """Install ``clock`` as the stage timer of ``parts`` (env, runner, PPO hook); the env runs its physics
+    launch by launch meanwhile, so pd, solver and contacts are timed apart. Restores both on exit."""
+    saved = [(part, part.stage_timer, getattr(part, "use_graph", None)) for part in parts]
+    for part in parts:
+        part.stage_timer = clock
+        if hasattr(part, "use_graph"):
+            part.use_graph = False
+    try:
+        yield
+    finally:
+        for part, timer, graph in saved:
+            part.stage_timer = timer
+            if graph is not None:
+                part.use_graph = graph
 
 
 def _peak_bytes_per_world(device: str, num_envs: int) -> float:
@@ -190,7 +186,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     iterations (after ``warmup`` iterations), then split ``iterations`` more iterations by stage."""
     from csd.env import make_env
     from csd.skills import SkillSampler
-    from train.runner import SkillRunner, _EpisodeStats, variant_env
+    from train.runner import SkillRunner, variant_env
 
     if iterations <= 0:
         raise ValueError(f"iterations must be > 0, got {iterations}")
@@ -218,35 +214,8 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     iteration_s = learn(iterations)
 
     clock = _StageClock(device, iterations)
-    alg.stage_timer = clock
-    obs = env.get_observations().to(runner.device)
-    _sync(device)
-    t_all = time.perf_counter()
-    for _ in range(iterations):
-        episodes = _EpisodeStats()
-        finite = torch.ones((), dtype=torch.bool, device=runner.device)
-        with torch.inference_mode():
-            for _ in range(steps):
-                with clock("act"):
-                    actions = alg.act(obs)
-                _env_step_stages(env, actions.to(env.device), clock)
-                obs, rewards, dones, extras = env._obs_t[env._parity], env._reward_t, env._done_t, env._extras
-                if runner.cfg.get("check_for_nan", True):
-                    with clock("check_finite"):
-                        finite &= torch.isfinite(rewards).all() & torch.isfinite(obs["policy"]).all()
-                with clock("storage"):
-                    alg.process_env_step(obs, rewards, dones, extras)
-                with clock("episode_stats"):
-                    episodes.add(extras.get("log", {}), dones)
-            with clock("check_finite"):
-                bool(finite)
-            with clock("returns"):
-                alg.compute_returns(obs)
-        with clock("update_other"):
-            alg.update()
-        with clock("episode_stats"):
-            episodes.means()
-    total_s = (time.perf_counter() - t_all) / iterations
+    with _clocked(clock, env, runner, alg):
+        total_s = learn(iterations)
     return TrainProfile(
         method=cfg.objective.method,
         fast_update=alg.fast_update,
@@ -312,10 +281,13 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
     kernel_n: dict[str, int] = defaultdict(int)
     if cuda:
         wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_KERNEL_BUILTIN)
-    t_all = time.perf_counter()
-    for _ in range(steps):
-        _env_step_stages(env, actions, clock)
-    total_s = (time.perf_counter() - t_all) / steps
+    with _clocked(clock, env):
+        _sync(device)
+        t_all = time.perf_counter()
+        for _ in range(steps):
+            env.step(actions)
+        _sync(device)
+        total_s = (time.perf_counter() - t_all) / steps
     if cuda:
         for r in wp.timing_end():
             kernel_s[r.name] += r.elapsed / 1e3

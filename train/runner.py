@@ -25,6 +25,7 @@ from tqdm import tqdm
 from csd.config import EnvConfig, TrainConfig, to_dict
 from csd.ppo import SkillPPO, rsl_rl_cfg
 from csd.skills import SkillSampler
+from csd.timing import StageTimer, untimed
 
 QUICK_CPU_NUM_ENVS = 16
 QUICK_CPU_ITERATIONS = 10
@@ -123,6 +124,8 @@ class SkillRunner(OnPolicyRunner):
     ) -> None:
         self.train_config = cfg
         self.skill_sampler = skill_sampler
+        # Wraps each named stage of learn() (csd profile installs a synchronising clock).
+        self.stage_timer: StageTimer = untimed
         self.owns_process_group = False
         super().__init__(env, rsl_rl_cfg(cfg, int(env.max_episode_length)), log_dir=None, device=device)
         self.run_dir = run_dir if self.gpu_global_rank == 0 else None
@@ -182,24 +185,33 @@ class SkillRunner(OnPolicyRunner):
                 episodes = _EpisodeStats()
                 check = self.cfg.get("check_for_nan", True)
                 finite = torch.ones((), dtype=torch.bool, device=self.device)
+                timer = self.stage_timer
                 with torch.inference_mode():
                     for _ in range(steps):
-                        actions = self.alg.act(obs)
+                        with timer("act"):
+                            actions = self.alg.act(obs)
                         obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
                         obs, rewards, dones = obs.to(self.device), rewards.to(self.device), dones.to(self.device)
                         if check:
-                            # On the device: one host read per rollout instead of several per step.
-                            finite &= torch.isfinite(rewards).all() & torch.isfinite(obs["policy"]).all()
-                        self.alg.process_env_step(obs, rewards, dones, extras)
-                        episodes.add(extras.get("log", {}), dones)
-                    if check and not bool(finite):
-                        raise FloatingPointError(f"non-finite observation or reward in iteration {it}")
+                            with timer("check_finite"):
+                                # On the device: one host read per rollout instead of several per step.
+                                finite &= torch.isfinite(rewards).all() & torch.isfinite(obs["policy"]).all()
+                        with timer("storage"):
+                            self.alg.process_env_step(obs, rewards, dones, extras)
+                        with timer("episode_stats"):
+                            episodes.add(extras.get("log", {}), dones)
+                    with timer("check_finite"):
+                        if check and not bool(finite):
+                            raise FloatingPointError(f"non-finite observation or reward in iteration {it}")
                     t1 = time.perf_counter()
-                    self.alg.compute_returns(obs)
-                loss_dict = self.alg.update()
+                    with timer("returns"):
+                        self.alg.compute_returns(obs)
+                with timer("update_other"):
+                    loss_dict = self.alg.update()
                 t2 = time.perf_counter()
                 self.current_learning_iteration = it + 1
-                episode_means = episodes.means()
+                with timer("episode_stats"):
+                    episode_means = episodes.means()
                 sps = frames / (t2 - t0)
                 if writer is not None:
                     self._write_scalars(writer, it, loss_dict, episode_means, sps, t1 - t0, t2 - t1)
