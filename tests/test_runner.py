@@ -216,3 +216,20 @@ def test_two_gloo_ranks_stay_in_sync_and_only_rank_0_writes(tmp_path):
     torch.testing.assert_close(r0["log_lambda"], r1["log_lambda"])
     assert not torch.equal(r0["skills"], r1["skills"]), "each rank must draw its own skills"
     assert sorted(p.name for p in (tmp_path / "run").glob("model_*.pt")) == ["model_2.pt"]
+
+
+def test_episode_stats_weight_each_step_by_the_worlds_that_ended():
+    from train.runner import _EpisodeStats
+
+    stats = _EpisodeStats()
+    # step 1: two worlds end with mean 3.0 (max 4.0); step 2: none ends (the env reports 0);
+    # step 3: one world ends with 6.0.
+    stats.add({"/episode/d_mean": torch.tensor(3.0), "/episode/d_max": torch.tensor(4.0)}, torch.tensor([1.0, 1.0, 0.0]))
+    stats.add({"/episode/d_mean": torch.tensor(0.0), "/episode/d_max": torch.tensor(0.0)}, torch.tensor([0.0, 0.0, 0.0]))
+    stats.add({"/episode/d_mean": torch.tensor(6.0), "/episode/d_max": torch.tensor(6.0)}, torch.tensor([0.0, 0.0, 1.0]))
+    means = stats.means()
+    assert means["episode/d_mean"] == pytest.approx((2 * 3.0 + 6.0) / 3)
+    assert means["episode/d_max"] == 6.0
+    empty = _EpisodeStats()
+    empty.add({"/episode/d_mean": torch.tensor(0.0)}, torch.zeros(3))
+    assert "episode/d_mean" not in empty.means(), "no episode ended: nothing to report"
