@@ -108,6 +108,9 @@ class SkillPPO(PPO):
         self.intrinsic_rewards: torch.Tensor | None = None
         # Sums over the rollout of the per-step means of (intrinsic, extrinsic) reward, on the device.
         self._reward_sums = torch.zeros(2, device=device)
+        self._state_dim = state_dim
+        # Device sums over an encoder update's mini-batches: _ENCODER_LOGS.
+        self._encoder_sums = torch.zeros(len(_ENCODER_LOGS), device=device)
         self.stage_timer: StageTimer = untimed
         self.fast_update_fallback = self._fast_path_obstacles() if fast_update else ["not asked for"]
         self.fast_update = not self.fast_update_fallback
@@ -148,10 +151,8 @@ class SkillPPO(PPO):
         self.encoder_optimizer = fused_adam(self.encoder.parameters(), cfg.encoder_lr, graph)
         # λ's own optimiser, replaced by a fused one: its step is part of the encoder's mini-batch step.
         self.lagrange.optimizer = fused_adam([self.lagrange.log_lambda], cfg.lambda_lr, graph)
-        self._state_dim = state_dim
-        # Device sums over the update's mini-batches: (value, surrogate, entropy) and _ENCODER_LOGS.
+        # Device sums over the update's mini-batches: (value, surrogate, entropy).
         self._policy_sums = torch.zeros(3, device=self.device)
-        self._encoder_sums = torch.zeros(len(_ENCODER_LOGS), device=self.device)
         # Column layout of the policy update's (B, F) data: (start, stop, per-sample shape) per field.
         self._policy_layout: list[tuple[int, int, torch.Size]] = []
         self._policy_minibatch = MiniBatchStep(
@@ -254,38 +255,24 @@ class SkillPPO(PPO):
             raise ValueError(f"ObjectiveConfig.encoder_mini_batches must be in [1, {batch}], got {m}")
 
     def _update_encoder(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
-        """The stock encoder update; gradients and the mean constraint are all-reduced when multi-GPU."""
+        """The stock encoder update: :meth:`_encoder_step` run eagerly over the epochs."""
+        means = self._encoder_epochs(states, next_states, skills, lambda data, index: self._encoder_step(data[index]))
+        return self._encoder_logs(means.tolist(), self.lagrange.value.item())
+
+    def _encoder_epochs(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor,
+                        step: Callable[[torch.Tensor, torch.Tensor], None]) -> torch.Tensor:
+        """``encoder_epochs`` × ``encoder_mini_batches`` calls of ``step(data, index)`` on rows of (s, s′, z),
+        a fresh permutation per epoch; the means of _ENCODER_LOGS as a device tensor."""
         cfg = self.objective_config
-        batch = states.shape[0]
+        batch, m = states.shape[0], cfg.encoder_mini_batches
         self._check_encoder_mini_batches(batch)
-        # Sums on the device, read once at the end: _ENCODER_LOGS.
-        sums = torch.zeros(len(_ENCODER_LOGS), device=self.device)
+        data = torch.cat((states, next_states, skills), dim=1)
+        self._encoder_sums.zero_()
         for _ in range(cfg.encoder_epochs):
             order = torch.randperm(batch, device=self.device)
-            for i in range(cfg.encoder_mini_batches):
-                idx = order[i * batch // cfg.encoder_mini_batches : (i + 1) * batch // cfg.encoder_mini_batches]
-                s, s_next, z = states[idx], next_states[idx], skills[idx]
-                dphi = self.encoder.transition(s, s_next)
-                terms = self.objective.encoder_loss(dphi, z, s, s_next, self.lagrange.value)
-                self.encoder_optimizer.zero_grad()
-                terms.total.backward()
-                if self.is_multi_gpu:
-                    reduce_gradients_in_buckets(self.encoder.parameters(), self.gpu_world_size, self.grad_reduce_bucket_mb)
-                self.encoder_optimizer.step()
-                mean_constraint = terms.constraint.mean().detach()
-                if self.is_multi_gpu:
-                    torch.distributed.all_reduce(mean_constraint, op=torch.distributed.ReduceOp.SUM)
-                    mean_constraint /= self.gpu_world_size
-                self.lagrange.step(mean_constraint)
-                sums += torch.stack((
-                    terms.total.detach(),
-                    terms.objective.detach(),
-                    mean_constraint,
-                    (terms.constraint < 0).float().mean(),
-                    self.objective.skill_error(dphi.detach(), z).mean(),
-                ))
-        means = (sums / (cfg.encoder_epochs * cfg.encoder_mini_batches)).tolist()
-        return self._encoder_logs(means, self.lagrange.value.item())
+            for i in range(m):
+                step(data, order[i * batch // m : (i + 1) * batch // m])
+        return self._encoder_sums / (cfg.encoder_epochs * m)
 
     # ----------------------------------------------------------------------------------------------
     # The fast path (see csd.fast_update)
@@ -374,28 +361,25 @@ class SkillPPO(PPO):
         self._policy_sums += torch.stack((value_loss, surrogate_loss, entropy_mean)).detach()
 
     def _encoder_update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> torch.Tensor:
-        """:meth:`_update_encoder` without host syncs; the means of _ENCODER_LOGS as a device tensor."""
-        cfg = self.objective_config
-        batch, m = states.shape[0], cfg.encoder_mini_batches
-        self._check_encoder_mini_batches(batch)
-        data = torch.cat((states, next_states, skills), dim=1)
-        self._encoder_sums.zero_()
-        for _ in range(cfg.encoder_epochs):
-            order = torch.randperm(batch, device=self.device)
-            for i in range(m):
-                self._encoder_minibatch(data, order[i * batch // m : (i + 1) * batch // m])
-        return self._encoder_sums / (cfg.encoder_epochs * m)
+        """:meth:`_update_encoder` without host syncs (and graphed on CUDA); the means as a device tensor."""
+        return self._encoder_epochs(states, next_states, skills, self._encoder_minibatch)
 
     def _encoder_step(self, batch: torch.Tensor) -> None:
-        """One encoder step and one dual step on rows of (s, s′, z) (the stock loop body, one GPU)."""
+        """One encoder step and one dual step on rows of (s, s′, z); gradients and the mean constraint
+        are all-reduced when multi-GPU (the stock path only: the fast path is single-GPU)."""
         width = self._state_dim
         s, s_next, z = batch[:, :width], batch[:, width : 2 * width], batch[:, 2 * width :]
         dphi = self.encoder.transition(s, s_next)
         terms = self.objective.encoder_loss(dphi, z, s, s_next, self.lagrange.value)
         self.encoder_optimizer.zero_grad()
         terms.total.backward()
+        if self.is_multi_gpu:
+            reduce_gradients_in_buckets(self.encoder.parameters(), self.gpu_world_size, self.grad_reduce_bucket_mb)
         self.encoder_optimizer.step()
         mean_constraint = terms.constraint.mean().detach()
+        if self.is_multi_gpu:
+            torch.distributed.all_reduce(mean_constraint, op=torch.distributed.ReduceOp.SUM)
+            mean_constraint /= self.gpu_world_size
         self.lagrange.step(mean_constraint)
         self._encoder_sums += torch.stack((
             terms.total.detach(),
