@@ -201,3 +201,56 @@ def test_goal_on_anymal_with_recording(tmp_path):
 
     stage = Usd.Stage.Open(str(out / "goal.usd"))
     assert stage.GetEndTimeCode() >= 20
+
+
+def _logged_run(run_dir: Path, pieces: list[dict[int, tuple[float, float]]]) -> C.TrainConfig:
+    """A run directory with config.json and one TensorBoard event file per piece ({iteration: (mean, max)})."""
+    import os
+    import time
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    cfg = C.TrainConfig(env=C.EnvConfig(num_envs=12), ppo=C.PPOConfig(num_steps_per_env=5))
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps(C.to_dict(cfg)))
+    for k, piece in enumerate(pieces):
+        piece_dir = run_dir / f"piece{k}"
+        with SummaryWriter(log_dir=str(piece_dir)) as w:
+            for it, (mean, top) in piece.items():
+                w.add_scalar(E.CURVE_TAGS[0], mean, it)
+                w.add_scalar(E.CURVE_TAGS[1], top, it)
+        (event,) = piece_dir.glob("events.out.tfevents.*")
+        target = run_dir / f"{event.name}.{k}"
+        event.rename(target)
+        os.utime(target, (time.time() + k, time.time() + k))
+    return cfg
+
+
+def test_curves_read_resumed_logs_against_env_steps(tmp_path):
+    rng = np.random.default_rng(3)
+    first = {it: tuple(rng.uniform(0, 5, 2)) for it in range(6)}
+    second = {it: tuple(rng.uniform(0, 5, 2)) for it in range(4, 9)}  # resumed from iteration 4
+    cfg = _logged_run(tmp_path / "run", [first, second])
+    c = E.read_curves(tmp_path / "run")
+    merged = first | second
+    np.testing.assert_array_equal(c["env_steps"], (np.arange(9) + 1) * cfg.env.num_envs * cfg.ppo.num_steps_per_env)
+    np.testing.assert_allclose(c[E.CURVE_TAGS[0]], [merged[i][0] for i in range(9)], rtol=1e-6)
+    np.testing.assert_allclose(c[E.CURVE_TAGS[1]], [merged[i][1] for i in range(9)], rtol=1e-6)
+
+
+def test_curves_command(tmp_path, capsys):
+    for name in ("a", "b"):
+        _logged_run(tmp_path / name, [{0: (1.0, 2.0), 1: (1.5, 3.0)}])
+    out = tmp_path / "curves"
+    assert main(["eval", "curves", "--runs", str(tmp_path / "a"), str(tmp_path / "b"), "--labels", "A", "B",
+                 "--out", str(out)]) == 0
+    data = json.loads((out / "curves.json").read_text())
+    assert list(data) == ["A", "B"] and data["A"][E.CURVE_TAGS[1]] == [2.0, 3.0]
+    _images_open(out, ["curves.png"])
+    assert "A: 2 iterations" in capsys.readouterr().out
+
+
+def test_curves_of_a_folder_without_a_log(tmp_path, capsys):
+    _logged_run(tmp_path / "run", [])
+    assert main(["eval", "curves", "--runs", str(tmp_path / "run")]) == 2
+    assert "no TensorBoard event file" in capsys.readouterr().err

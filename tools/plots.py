@@ -145,6 +145,21 @@ def goal_profiles(path: Path, time: np.ndarray, position: np.ndarray, velocity: 
     return _save(fig, path)
 
 
+def distance_curves(path: Path, curves: dict[str, dict], tags: tuple[str, str]) -> Path:
+    """Mean (left) and max (right) travelled distance per episode against env steps, one line per run
+    (the appendix figure); ``curves[label]`` has ``env_steps`` and each of ``tags``."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharex=True)
+    for i, (label, c) in enumerate(curves.items()):
+        for ax, tag in zip(axes, tags):
+            ax.plot(np.asarray(c["env_steps"]), np.asarray(c[tag], dtype=float), color=f"C{i}", label=label)
+    for ax, name in zip(axes, ("mean", "max")):
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(f"{name} travelled distance [m]")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    return _save(fig, path)
+
+
 def comparison(path: Path, histograms: dict[str, dict], table: dict[str, dict[str, float]], columns: list[str]) -> Path:
     """One figure for several runs: speed densities (left) and one bar chart per metric in ``columns``."""
     labels = list(table)

@@ -9,6 +9,8 @@ Commands (each takes ``--checkpoint``, ``--device``, ``--out DIR``, ``--num-envs
 * ``goal``: zero-shot goal tracking with z_des = φ(s_des) − φ(s_t) (:mod:`csd.goal`), closed loop (or
   ``--open-loop``), goals from a CSV file, a ring or random, single or in sequences.
 * ``compare``: speed, coverage and goal metrics of several checkpoints in one table and one figure.
+* ``curves``: the mean and max travelled distance per episode over training (env steps), from the runs'
+  TensorBoard logs (the appendix figure), several runs in one figure.
 * ``export``: policy, encoder and goal-tracking controller to ONNX and TorchScript (:mod:`csd.export`).
 
 Everything about the env (ANYmal-C or the point mass) and the networks comes from the checkpoint. All
@@ -690,6 +692,56 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, device:
     return result
 
 
+CURVE_TAGS = ("episode/distance_mean", "episode/distance_max")
+
+
+def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict:
+    """Scalars ``tags`` of a run's TensorBoard log against env steps → ``{"env_steps": (n,), tag: (n,)}``.
+
+    Env steps per iteration are ``num_envs × num_steps_per_env`` of the run's ``config.json`` (one process;
+    a torchrun run logs rank 0's worlds only). A run resumed in several pieces has several event files:
+    they are read together, and a later file's value wins for an iteration logged twice.
+    """
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir = Path(run_dir)
+    config = run_dir / "config.json"
+    if not config.is_file():
+        raise FileNotFoundError(f"{config}: not found (a run directory of `csd train` has one)")
+    cfg = from_dict(TrainConfig, json.loads(config.read_text()), where=str(config))
+    events = sorted(run_dir.glob("events.out.tfevents.*"), key=lambda f: f.stat().st_mtime)
+    if not events:
+        raise FileNotFoundError(f"{run_dir}: no TensorBoard event file (events.out.tfevents.*)")
+    values: dict[str, dict[int, float]] = {tag: {} for tag in tags}
+    for event in events:
+        acc = EventAccumulator(str(event), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in set(tags) & set(acc.Tags()["scalars"]):
+            values[tag].update({e.step: e.value for e in acc.Scalars(tag)})
+    missing = [tag for tag, v in values.items() if not v]
+    if missing:
+        raise ValueError(f"{run_dir}: no scalars {missing} in its TensorBoard log (is it an ANYmal-C run?)")
+    iterations = sorted(set().union(*(v.keys() for v in values.values())))
+    frames = cfg.env.num_envs * cfg.ppo.num_steps_per_env
+    curves = {"env_steps": (np.asarray(iterations) + 1) * frames, "method": cfg.objective.method}
+    for tag, v in values.items():
+        curves[tag] = np.asarray([v.get(i, np.nan) for i in iterations])
+    return curves
+
+
+def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path) -> dict:
+    """Travelled-distance curves of several runs → ``curves.json``, ``curves.png``."""
+    from tools import plots
+
+    labels = labels or [Path(r).resolve().name for r in run_dirs]
+    if len(labels) != len(run_dirs):
+        raise ValueError(f"--labels: {len(labels)} labels for {len(run_dirs)} runs")
+    curves = {label: read_curves(run) for label, run in zip(labels, run_dirs)}
+    write_json(out / "curves.json", curves)
+    plots.distance_curves(out / "curves.png", curves, CURVE_TAGS)
+    return curves
+
+
 def format_table(table: dict[str, dict]) -> str:
     """The comparison as aligned text, one row per run."""
     cols = list(COMPARE_COLUMNS)
@@ -789,6 +841,15 @@ def _compare(args: argparse.Namespace) -> None:
     compare(args.checkpoints, args.labels, out, args.device, args.num_envs, args.steps, args.trajectories)
 
 
+def _curves(args: argparse.Namespace) -> None:
+    out = Path(args.out) if args.out else Path("eval-curves")
+    curves = training_curves(args.runs, args.labels, out)
+    for label, c in curves.items():
+        print(f"{label}: {len(c['env_steps'])} iterations, {c['env_steps'][-1]:.3g} env steps, final distance mean "
+              f"{c[CURVE_TAGS[0]][-1]:.2f} m, max {c[CURVE_TAGS[1]][-1]:.2f} m")
+    print(f"→ {out}")
+
+
 def _export(args: argparse.Namespace) -> None:
     run = load_run(args.checkpoint, args.device, 1)
     out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / "export"
@@ -856,6 +917,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     cp.add_argument("--trajectories", type=int, default=1000, help="speed episodes per run (default: 1000)")
     common(cp, checkpoint=False)
     cp.set_defaults(func=_compare)
+
+    cu = ev_sub.add_parser("curves", help="mean and max travelled distance over training, from the runs' logs")
+    cu.add_argument("--runs", nargs="+", required=True, help="run directories (with config.json and TensorBoard logs)")
+    cu.add_argument("--labels", nargs="+", default=None, help="one label per run (default: folder names)")
+    cu.add_argument("--out", default=None, help="output folder (default: eval-curves)")
+    cu.set_defaults(func=_curves)
 
     ex = ev_sub.add_parser("export", help="policy, encoder and goal controller to ONNX and TorchScript")
     ex.add_argument("--checkpoint", required=True, help="checkpoint file")
