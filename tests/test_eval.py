@@ -254,3 +254,17 @@ def test_curves_of_a_folder_without_a_log(tmp_path, capsys):
     _logged_run(tmp_path / "run", [])
     assert main(["eval", "curves", "--runs", str(tmp_path / "run")]) == 2
     assert "no TensorBoard event file" in capsys.readouterr().err
+
+
+def test_random_goals_are_uniform_by_area_within_the_extent():
+    g = E.random_goal_sets(4000, 2, 3.0, True, seed=1)
+    assert g.shape == (4000, 2, 3)
+    r = np.linalg.norm(g[..., :2], axis=-1)
+    assert r.min() >= E.GOAL_MIN_DISTANCE - 1e-6 and r.max() <= 3.0 + 1e-6
+    # Uniform by area: P(r < ρ) = (ρ² − r0²) / (R² − r0²); at the area median that is 1/2.
+    median = np.sqrt((E.GOAL_MIN_DISTANCE**2 + 9.0) / 2)
+    assert abs((r < median).mean() - 0.5) < 0.02
+    assert np.abs(g[..., 2]).max() <= np.pi and abs(np.mean(g[..., 2] > 0) - 0.5) < 0.02
+    assert E.random_goal_sets(3, 1, 3.0, False, seed=1).shape == (3, 1, 2)
+    with pytest.raises(ValueError, match="goal-extent"):
+        E.random_goal_sets(3, 1, 0.4, False, seed=1)

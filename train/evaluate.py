@@ -502,10 +502,19 @@ def ring_goals(count: int, distance: float, with_yaw: bool) -> np.ndarray:
     return np.stack(goals, axis=1).astype(np.float32)
 
 
+GOAL_MIN_DISTANCE = 0.5
+"""Random goals lie at least this far from the spawn [m] (twice the reach radius: a goal is never reached at t = 0)."""
+
+
 def random_goal_sets(count: int, length: int, extent: float, with_yaw: bool, seed: int) -> np.ndarray:
-    """(count, length, 2 | 3) goals uniform in ±extent [m], yaw uniform in ±π."""
+    """(count, length, 2 | 3) goals uniform by area in the annulus GOAL_MIN_DISTANCE ≤ ‖g‖ ≤ extent [m] around
+    the spawn, yaw uniform in ±π."""
+    if not extent > GOAL_MIN_DISTANCE:
+        raise ValueError(f"--goal-extent must be > {GOAL_MIN_DISTANCE} m, got {extent}")
     rng = np.random.default_rng(seed)
-    goals = rng.uniform(-extent, extent, size=(count, length, 2))
+    r = np.sqrt(rng.uniform(GOAL_MIN_DISTANCE**2, extent**2, size=(count, length)))
+    angle = rng.uniform(-np.pi, np.pi, size=(count, length))
+    goals = np.stack((r * np.cos(angle), r * np.sin(angle)), axis=2)
     if with_yaw:
         goals = np.concatenate((goals, rng.uniform(-np.pi, np.pi, size=(count, length, 1))), axis=2)
     return goals.astype(np.float32)
@@ -901,7 +910,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     gl.add_argument("--sequence-length", type=int, default=1, help="successive random goals per world (default: 1)")
     gl.add_argument("--ring", type=int, default=8, help="goals on the default ring (default: 8)")
     gl.add_argument("--goal-distance", type=float, default=2.0, help="ring radius [m] (default: 2)")
-    gl.add_argument("--goal-extent", type=float, default=3.0, help="random goals in ± this [m] (default: 3)")
+    gl.add_argument("--goal-extent", type=float, default=3.0, help=f"random goals within this distance of the spawn (and beyond {GOAL_MIN_DISTANCE} m) [m] (default: 3)")
     gl.add_argument("--goal-time", type=float, default=None, help="seconds per goal (default: one training episode)")
     gl.add_argument("--switch", choices=("time", "reach"), default="time",
                     help="next goal after --goal-time, or as soon as the current one is reached (default: time)")
