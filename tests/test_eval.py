@@ -114,6 +114,14 @@ def test_export_command(checkpoint, tmp_path):
     assert max(info["onnx_max_abs_error"].values()) < 1e-5
     for name in ("policy.onnx", "encoder.onnx", "goal_policy.onnx", "policy.pt", "encoder.pt", "goal_policy.pt"):
         assert (tmp_path / name).stat().st_size > 0
+    slim = tmp_path / info["inference_checkpoint"]
+    assert slim.stat().st_size < checkpoint.stat().st_size / 2
+    # The inference checkpoint evaluates exactly as the full one.
+    full, small = E.load_run(checkpoint, "cpu", 4, 10), E.load_run(slim, "cpu", 4, 10)
+    obs = full.env.get_observations()
+    torch.testing.assert_close(small.actor(obs), full.actor(obs), rtol=0, atol=0)
+    state = obs["state"]
+    torch.testing.assert_close(small.encoder(state), full.encoder(state), rtol=0, atol=0)
 
 
 def test_compare(checkpoint, tmp_path):

@@ -11,7 +11,8 @@ Commands (each takes ``--checkpoint``, ``--device``, ``--out DIR``, ``--num-envs
 * ``compare``: speed, coverage and goal metrics of several checkpoints in one table and one figure.
 * ``curves``: the mean and max travelled distance per episode over training (env steps), from the runs'
   TensorBoard logs (the appendix figure), several runs in one figure.
-* ``export``: policy, encoder and goal-tracking controller to ONNX and TorchScript (:mod:`csd.export`).
+* ``export``: policy, encoder and goal-tracking controller to ONNX and TorchScript (:mod:`csd.export`), and an
+  inference-only checkpoint that the other commands read.
 
 Everything about the env (ANYmal-C or the point mass) and the networks comes from the checkpoint. All
 worlds run in parallel; more trajectories than worlds run in successive batches. A rollout is one
@@ -761,8 +762,24 @@ def format_table(table: dict[str, dict]) -> str:
     return "\n".join("  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows)
 
 
+INFERENCE_KEYS = ("actor_state_dict", "encoder_state_dict", "lagrange_state_dict", "iter", "infos", "csd", "config",
+                  "env_cfg")
+"""What ``csd eval`` reads of a checkpoint (the critic, optimiser and random states are for training only)."""
+
+
+def inference_checkpoint(src: str | Path, dst: str | Path) -> Path:
+    """Write the inference part of checkpoint ``src`` to ``dst`` (about a fifth of its size): every ``csd eval``
+    command reads it as it reads ``src``, training cannot resume from it."""
+    loaded = read_checkpoint(src)
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({k: v for k, v in loaded.items() if k in INFERENCE_KEYS}, dst)
+    return dst
+
+
 def export_run(run: LoadedRun, out: Path) -> dict:
-    """ONNX + TorchScript of the policy, φ and the goal-tracking controller (see :mod:`csd.export`)."""
+    """ONNX + TorchScript of the policy, φ and the goal-tracking controller (see :mod:`csd.export`), and the
+    inference checkpoint (``inference.pt``, :func:`inference_checkpoint`)."""
     from csd.export import ExportSpec, export
 
     if run.kind == ANYMAL:
@@ -776,6 +793,7 @@ def export_run(run: LoadedRun, out: Path) -> dict:
                       run.position_columns, run.quat_columns, offset, scale, name)
     info = export(run.actor, run.encoder, spec, out)
     info |= run.describe()
+    info["inference_checkpoint"] = inference_checkpoint(run.path, out / "inference.pt").name
     write_json(out / "export.json", info)
     return info
 
