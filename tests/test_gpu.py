@@ -45,3 +45,38 @@ def test_cuda_graph_matches_cpu_steps():
             obs, _, _, _ = env.step(a.to(device))
         out[device] = obs["state"].cpu().clone()
     torch.testing.assert_close(out["cuda:0"], out["cpu"], atol=2e-3, rtol=1e-3)
+
+
+def test_the_collection_step_makes_no_host_sync():
+    """act → env.step → process_env_step → episode stats, as the runner's rollout loop runs them, with
+    torch's sync debugging set to raise on any synchronising call (a `.item()`, a device→host copy)."""
+    from csd.config import TrainConfig
+    from csd.env import make_env
+    from csd.skills import SkillSampler
+    from train.runner import SkillRunner, _EpisodeStats
+
+    cfg = TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device="cuda:0")
+    env = make_env(cfg, "cuda:0")
+    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
+    env.set_skill_sampler(sampler)
+    runner = SkillRunner(env, cfg, None, "cuda:0", sampler)
+    obs, stats = env.get_observations(), _EpisodeStats()
+
+    def step(obs):
+        actions = runner.alg.act(obs)
+        obs, rewards, dones, extras = env.step(actions)
+        runner.alg.process_env_step(obs, rewards, dones, extras)
+        stats.add(extras["log"], dones)
+        return obs
+
+    with torch.inference_mode():
+        for _ in range(3):  # lazily built state (normaliser buffers, the first storage slot) outside the check
+            obs = step(obs)
+        torch.cuda.synchronize()
+        torch.cuda.set_sync_debug_mode("error")
+        try:
+            for _ in range(10):  # crosses an episode end (8 steps): resets and episode logs included
+                obs = step(obs)
+        finally:
+            torch.cuda.set_sync_debug_mode("default")
+    assert stats.means()

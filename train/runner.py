@@ -85,7 +85,7 @@ class _EpisodeStats:
         for key, value in log.items():
             value = torch.as_tensor(value, dtype=torch.float32, device=dones.device)
             if key.endswith("_max"):
-                total = torch.where(finished > 0, value.max(), torch.tensor(-math.inf, device=dones.device))
+                total = torch.where(finished > 0, value.max(), value.new_full((), -math.inf))
                 previous = self._sums.get(key)
                 self._sums[key] = total if previous is None else torch.maximum(previous, total)
                 count = finished
@@ -94,7 +94,8 @@ class _EpisodeStats:
                 count = finished
             else:
                 self._sums[key] = self._sums.get(key, 0.0) + value.sum()
-                count = torch.tensor(float(value.numel()), device=dones.device)
+                # A fill on the device: a host scalar copied in would be a synchronising copy per step.
+                count = torch.full((), float(value.numel()), device=dones.device)
             self._counts[key] = self._counts.get(key, 0.0) + count
 
     def means(self) -> dict[str, float]:
