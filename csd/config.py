@@ -232,6 +232,10 @@ class TrainConfig:
     run_dir: str = opt("", "run directory; empty = runs/<method>-<time>")
     save_interval: int = opt(100, "checkpoint every this many iterations")
     seed: int = opt(0, "seed of torch, the skill sampler and the reset randomisation")
+    random_episode_start: bool = opt(
+        True, "start the worlds at random points of their first episode, so resets spread over time "
+              "(rsl-rl's init_at_random_ep_len); not on a resume that restores the env's episodes"
+    )
     env: EnvConfig = field(default_factory=EnvConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)

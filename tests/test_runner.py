@@ -233,3 +233,47 @@ def test_episode_stats_weight_each_step_by_the_worlds_that_ended():
     empty = _EpisodeStats()
     empty.add({"/episode/d_mean": torch.tensor(0.0)}, torch.zeros(3))
     assert "episode/d_mean" not in empty.means(), "no episode ended: nothing to report"
+
+
+def test_random_episode_start_spreads_the_anymal_worlds_resets():
+    """The runner writes random start points into the counter the env's kernels read (not a rebound
+    tensor), so the first time-outs come at different steps for different worlds."""
+    from csd.env import AnymalEnv
+
+    length = 12
+    cfg = C.TrainConfig(device="cpu", seed=1, env=C.EnvConfig(num_envs=8, episode_length=length),
+                        ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4))
+    env = AnymalEnv(cfg.env, device="cpu")
+    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
+    env.set_skill_sampler(sampler)
+    runner = SkillRunner(env, cfg, None, "cpu", sampler)
+    view = env.episode_length_buf
+    torch.manual_seed(0)
+    runner.learn(0, init_at_random_ep_len=True)
+    assert env.episode_length_buf is view
+    start = view.clone()
+    assert start.min() >= 0 and start.max() < length and len(start.unique()) > 2
+    first_timeout = torch.full((env.num_envs,), -1)
+    zero = torch.zeros(env.num_envs, 12)
+    for t in range(length):
+        _, _, _, extras = env.step(zero)
+        hit = extras["time_outs"].bool() & (first_timeout < 0)
+        first_timeout[hit] = t
+    # A world that started at k has its time-out after length - k steps (the robot stands: no falls).
+    torch.testing.assert_close(first_timeout, (length - 1 - start).long())
+
+
+def test_fresh_runs_start_at_random_points_and_exact_resumes_do_not(tmp_path, monkeypatch):
+    calls = []
+    original = SkillRunner.learn
+
+    def spy(self, n, init_at_random_ep_len=False):
+        calls.append(init_at_random_ep_len)
+        return original(self, n, init_at_random_ep_len)
+
+    monkeypatch.setattr(SkillRunner, "learn", spy)
+    cfg = _cfg(tmp_path / "run", iterations=2)
+    train(cfg, env=_env())
+    train(dataclasses.replace(cfg, iterations=4), resume=str(tmp_path / "run" / "model_2.pt"), env=_env())
+    train(dataclasses.replace(cfg, run_dir=str(tmp_path / "off"), random_episode_start=False), env=_env())
+    assert calls == [True, False, False]

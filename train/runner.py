@@ -163,7 +163,9 @@ class SkillRunner(OnPolicyRunner):
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         """Run ``num_learning_iterations`` more iterations; Ctrl-C checkpoints and returns."""
         if init_at_random_ep_len:
-            self.env.episode_length_buf = torch.randint_like(self.env.episode_length_buf, high=int(self.env.max_episode_length))
+            # In place: the ANYmal env's counter is a view of the buffer its kernels read (rsl-rl rebinds it).
+            buf = self.env.episode_length_buf
+            buf.copy_(torch.randint_like(buf, high=int(self.env.max_episode_length)))
         obs = self.env.get_observations().to(self.device)
         self.alg.train_mode()
         if self.is_distributed:
@@ -385,8 +387,10 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
             (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
             (run_dir / "git.json").write_text(json.dumps(git_revision(), indent=2) + "\n")
         remaining = cfg.iterations - runner.current_learning_iteration
+        # A resume that restored the env's state continues its episodes; any other start begins them all at once.
+        fresh_episodes = resume is None or not hasattr(env, "load_state_dict")
         if remaining > 0:
-            runner.learn(remaining)
+            runner.learn(remaining, init_at_random_ep_len=cfg.random_episode_start and fresh_episodes)
         elif rank == 0:
             print(f"nothing to do: the checkpoint already has {runner.current_learning_iteration} of {cfg.iterations} iterations")
     finally:
