@@ -276,3 +276,11 @@ def test_random_goals_are_uniform_by_area_within_the_extent():
     assert E.random_goal_sets(3, 1, 3.0, False, seed=1).shape == (3, 1, 2)
     with pytest.raises(ValueError, match="goal-extent"):
         E.random_goal_sets(3, 1, 0.4, False, seed=1)
+
+
+def test_curves_of_runs_with_one_folder_name_need_labels(tmp_path, capsys):
+    for parent in ("x", "y"):
+        _logged_run(tmp_path / parent / "run", [{0: (1.0, 2.0)}])
+    assert main(["eval", "curves", "--runs", str(tmp_path / "x" / "run"), str(tmp_path / "y" / "run"),
+                 "--out", str(tmp_path / "c")]) == 2
+    assert "--labels must be distinct" in capsys.readouterr().err

@@ -746,6 +746,8 @@ def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path) ->
     labels = labels or [Path(r).resolve().name for r in run_dirs]
     if len(labels) != len(run_dirs):
         raise ValueError(f"--labels: {len(labels)} labels for {len(run_dirs)} runs")
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"--labels must be distinct, got {labels} (runs in folders of one name need --labels)")
     curves = {label: read_curves(run) for label, run in zip(labels, run_dirs)}
     write_json(out / "curves.json", curves)
     plots.distance_curves(out / "curves.png", curves, CURVE_TAGS)
