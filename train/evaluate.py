@@ -40,7 +40,7 @@ from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
 from csd import metrics
-from csd.config import TrainConfig, from_dict
+from csd.config import TrainConfig, from_dict, load
 from csd.encoder import SkillEncoder
 from csd.goal import GoalController
 from csd.skills import sample_skills
@@ -715,10 +715,7 @@ def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     run_dir = Path(run_dir)
-    config = run_dir / "config.json"
-    if not config.is_file():
-        raise FileNotFoundError(f"{config}: not found (a run directory of `csd train` has one)")
-    cfg = from_dict(TrainConfig, json.loads(config.read_text()), where=str(config))
+    cfg = load(TrainConfig, run_dir / "config.json")
     events = sorted(run_dir.glob("events.out.tfevents.*"), key=lambda f: f.stat().st_mtime)
     if not events:
         raise FileNotFoundError(f"{run_dir}: no TensorBoard event file (events.out.tfevents.*)")
