@@ -371,19 +371,18 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
         train_cfg = train_cfg or TrainConfig(env=cfg or EnvConfig())
         train_cfg = replace(train_cfg, objective=replace(train_cfg.objective, method=method))
     base = train_cfg.env if train_cfg is not None else cfg or EnvConfig()
-    def report(profiles: list[Profile]) -> str:
-        return json.dumps([p.to_dict() for p in profiles], indent=2) if fmt == "json" else format_table(profiles)
-
-    profiles = []
+    profiles: list[Profile] = []
+    text = ""
     for n in num_envs:
         p = profile_env(replace(base, num_envs=n), device, steps)
         if train_cfg is not None:
             p.train = profile_train(replace(train_cfg, env=replace(base, num_envs=n)), device, iterations)
         profiles.append(p)
+        text = json.dumps([p.to_dict() for p in profiles], indent=2) if fmt == "json" else format_table(profiles)
         if out:
             # Rewritten after every world count, so a run stopped at a large count keeps the smaller ones.
-            Path(out).write_text(report(profiles) + "\n")
-    print(report(profiles))
+            Path(out).write_text(text + "\n")
+    print(text)
     return profiles
 
 
