@@ -246,9 +246,21 @@ class AnymalEnv(VecEnv):
         # Warm up outside the capture so lazily allocated solver buffers exist before recording.
         self.simulate()
         self.reset_all()
-        with wp.ScopedCapture(device=self._wp_device, stream=self._stream) as capture:
-            self.simulate()
-        self._graph = capture.graph
+        self._graph = self.capture_graph(self.simulate)
+
+    def capture_graph(self, fn: Callable[[], None]) -> wp.Graph:
+        """``fn``'s warp work recorded as a CUDA graph, to replay with ``wp.capture_launch`` inside
+        :meth:`_on_stream` (CUDA only; warm ``fn`` up first).
+
+        The capture runs on a stream of its own because torch's current stream is, by default, the legacy
+        default stream, on which CUDA cannot capture; a graph captured anywhere replays on any stream.
+        """
+        capture_stream = wp.Stream(self._wp_device)
+        capture_stream.wait_stream(self._stream)
+        with wp.ScopedCapture(device=self._wp_device, stream=capture_stream) as capture:
+            fn()
+        self._stream.wait_stream(capture_stream)
+        return capture.graph
 
     def _pack_state(self) -> None:
         s = self.scene

@@ -176,6 +176,12 @@ def _clocked(clock: _StageClock, *parts) -> Iterator[None]:
                 part.use_graph = graph
 
 
+def _reset_peak_memory(device: str) -> None:
+    # torch's memory-stat calls do not initialise CUDA themselves and fail before its first use.
+    torch.cuda.init()
+    torch.cuda.reset_peak_memory_stats(device)
+
+
 def _peak_bytes_per_world(device: str, num_envs: int) -> float:
     """Warp's mempool high-water mark (since the process started) plus torch's peak (since its last reset)."""
     warp_peak = wp.get_mempool_used_mem_high(device) if wp.is_mempool_enabled(device) else 0
@@ -193,7 +199,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
         raise ValueError(f"iterations must be > 0, got {iterations}")
     cuda = device.startswith("cuda")
     if cuda:
-        torch.cuda.reset_peak_memory_stats(device)
+        _reset_peak_memory(device)
     cfg = replace(cfg, env=variant_env(cfg.env, cfg.variant), device=device)
     torch.manual_seed(cfg.seed)
     env = make_env(cfg, device)
@@ -237,7 +243,7 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
         raise ValueError(f"steps must be > 0, got {steps}")
     cuda = device.startswith("cuda")
     if cuda:
-        torch.cuda.reset_peak_memory_stats(device)
+        _reset_peak_memory(device)
     env = AnymalEnv(cfg, skill_dim=2, device=device)
     actions = torch.zeros(env.num_envs, env.num_actions, device=device)
     stream_ctx = env._on_stream
@@ -260,9 +266,7 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
         raw_substeps()
         raw_graph = None
         if cuda:
-            with wp.ScopedCapture(device=device, stream=env._stream) as cap:
-                raw_substeps()
-            raw_graph = cap.graph
+            raw_graph = env.capture_graph(raw_substeps)
 
     def raw_step() -> None:
         with stream_ctx():
