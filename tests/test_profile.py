@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from csd import config as C
@@ -61,3 +62,62 @@ def test_training_profile_on_cpu(tmp_path, capsys):
     assert t["train_env_steps_per_s"] > 0
     assert t["train_over_raw"] == pytest.approx(t["train_env_steps_per_s"] / p["raw_env_steps_per_s"])
     assert t["ms_per_iteration"] == pytest.approx(1e3 * 2 * 3 / t["train_env_steps_per_s"])
+
+
+def _hand_built_profiles() -> list:
+    from tools.profile import Profile, TrainProfile
+
+    rng = np.random.default_rng(3)
+    out = []
+    for n in (1024, 4096):
+        raw, env, train = rng.uniform(1e5, 1e6, 3)
+        stages = dict(zip(("actions", "pd", "solver"), rng.uniform(0.01, 2.0, 3)))
+        out.append(Profile(
+            num_envs=n, device="cuda:0", raw_steps_per_s=raw, env_steps_per_s=env, total_ms=sum(stages.values()),
+            stages_ms=stages, kernels=[{"name": "eval_rigid_contacts", "ms_per_step": 0.5, "launches_per_step": 8.0}],
+            peak_mem_bytes_per_world=float(rng.uniform(1e4, 1e5)),
+            train=TrainProfile("ours", n == 4096, 24, 3, train, 300.0, {"act": 12.0, "ppo_update": 250.0}, None),
+        ))
+    return out
+
+
+def _markdown_tables(text: str) -> dict[str, list[list[str]]]:
+    tables, title = {}, None
+    for line in text.splitlines():
+        if line.startswith("**"):
+            title = line.strip("*")
+            tables[title] = []
+        elif line.startswith("|") and not line.startswith("|:---"):
+            tables[title].append([c.strip() for c in line.strip("|").split("|")])
+    return tables
+
+
+def test_markdown_report_carries_the_json_numbers():
+    from tools.profile import format_table
+
+    profiles = _hand_built_profiles()
+    tables = _markdown_tables(format_table(profiles, markdown=True))
+    head, *rows = next(t for k, t in tables.items() if k.startswith("scaling"))
+    assert len(rows) == len(profiles) and all(len(r) == len(head) for r in rows)
+    for p, r in zip(profiles, rows):
+        cell = dict(zip(head, r))
+        d = p.to_dict()
+        assert int(cell["worlds"]) == p.num_envs
+        assert float(cell["env/raw"]) == pytest.approx(d["env_over_raw"], abs=5e-4)
+        assert float(cell["train steps/s"].replace(",", "")) == pytest.approx(d["train"]["train_env_steps_per_s"], abs=0.5)
+        assert cell["update"] == ("fast" if p.train.fast_update else "stock")
+        assert float(cell["env KiB/world"]) == pytest.approx(p.peak_mem_bytes_per_world / 1024, abs=0.05)
+        assert cell["train KiB/world"] == "-"
+        stage_head, *stage_rows = tables[f"stages at {p.num_envs} worlds (ungraphed, synchronised; total "
+                                          f"{p.total_ms:.3f} ms/step)"]
+        assert [r[0] for r in stage_rows] == list(p.stages_ms)
+        shares = [float(r[stage_head.index("share")].rstrip("%")) for r in stage_rows]
+        assert sum(shares) == pytest.approx(100.0, abs=0.2)
+
+
+def test_text_report_aligns_every_table():
+    from tools.profile import format_table
+
+    for block in format_table(_hand_built_profiles()).split("\n\n"):
+        _, *lines = block.splitlines()
+        assert len({len(line) for line in lines}) == 1, block

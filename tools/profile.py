@@ -314,50 +314,72 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
     )
 
 
-def format_table(profiles: Sequence[Profile]) -> str:
+def _kib(b: float | None) -> str:
+    return "-" if b is None else f"{b / 1024:.1f}"
+
+
+def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """The report as (title, header, rows) tables: the scaling table, then per world count its env
+    stages, top kernels and training stages."""
     train = all(p.train is not None for p in profiles) and bool(profiles)
-    head = f"{'worlds':>8} {'raw steps/s':>14} {'env steps/s':>14} {'env/raw':>8} {'ms/step':>9}"
+    head = ["worlds", "raw steps/s", "env steps/s", "env/raw", "ms/step"]
     if train:
-        head += f" {'train steps/s':>14} {'train/raw':>9} {'ms/iter':>9}"
-    lines = [head]
+        head += ["train steps/s", "train/raw", "ms/iter", "update"]
+    head += ["env KiB/world"] + (["train KiB/world"] if train else [])
+    scaling = []
     for p in profiles:
         d = p.to_dict()
-        line = (
-            f"{p.num_envs:>8} {p.raw_steps_per_s:>14,.0f} {p.env_steps_per_s:>14,.0f} {d['env_over_raw']:>8.3f} "
-            f"{1e3 * p.num_envs / p.env_steps_per_s:>9.3f}"
-        )
+        row = [str(p.num_envs), f"{p.raw_steps_per_s:,.0f}", f"{p.env_steps_per_s:,.0f}", f"{d['env_over_raw']:.3f}",
+               f"{1e3 * p.num_envs / p.env_steps_per_s:.3f}"]
         if train:
             t = d["train"]
-            line += f" {t['train_env_steps_per_s']:>14,.0f} {t['train_over_raw']:>9.3f} {t['ms_per_iteration']:>9.2f}"
-        lines.append(line)
+            row += [f"{t['train_env_steps_per_s']:,.0f}", f"{t['train_over_raw']:.3f}", f"{t['ms_per_iteration']:.2f}",
+                    "fast" if t["fast_update"] else "stock"]
+        row += [_kib(p.peak_mem_bytes_per_world)] + ([_kib(p.train.peak_mem_bytes_per_world)] if train else [])
+        scaling.append(row)
+    out = [("scaling (peak device memory per world: CUDA only)", head, scaling)]
     for p in profiles:
         d = p.to_dict()
-        lines.append(f"\nstages at {p.num_envs} worlds (ungraphed, synchronised; total {p.total_ms:.3f} ms/step)")
-        lines.append(f"  {'stage':<14} {'ms/step':>9} {'µs/step/world':>14} {'share':>7}")
-        for name, s in d["stages"].items():
-            lines.append(f"  {name:<14} {s['ms_per_step']:>9.3f} {s['us_per_step_per_world']:>14.3f} {100 * s['share']:>6.1f}%")
+        out.append((
+            f"stages at {p.num_envs} worlds (ungraphed, synchronised; total {p.total_ms:.3f} ms/step)",
+            ["stage", "ms/step", "µs/step/world", "share"],
+            [[n, f"{s['ms_per_step']:.3f}", f"{s['us_per_step_per_world']:.3f}", f"{100 * s['share']:.1f}%"]
+             for n, s in d["stages"].items()],
+        ))
         if p.kernels:
-            lines.append(f"  top kernels at {p.num_envs} worlds:")
-            for k in p.kernels:
-                lines.append(f"    {k['ms_per_step']:8.3f} ms  ×{k['launches_per_step']:<5.0f} {k['name']}")
-        if p.peak_mem_bytes_per_world is not None:
-            lines.append(f"  peak device memory: {p.peak_mem_bytes_per_world / 1024:.1f} KiB per world")
+            out.append((
+                f"top Warp kernels at {p.num_envs} worlds (ungraphed steps)",
+                ["kernel", "ms/step", "launches/step"],
+                [[k["name"], f"{k['ms_per_step']:.3f}", f"{k['launches_per_step']:.0f}"] for k in p.kernels],
+            ))
         if p.train is not None:
             t = d["train"]
             path = "fast" if t["fast_update"] else "stock"
-            lines.append(
-                f"\ntraining stages at {p.num_envs} worlds ({t['method']}, {path} update, {t['steps_per_iteration']} steps "
-                f"per iteration; synchronised; total {t['total_ms_per_iteration']:.2f} ms/iteration)"
-            )
-            lines.append(f"  {'stage':<14} {'ms/iter':>9} {'ms/step':>9} {'µs/step/world':>14} {'share':>7}")
-            for name, s in t["stages"].items():
-                lines.append(
-                    f"  {name:<14} {s['ms_per_iteration']:>9.3f} {s['ms_per_step']:>9.3f} "
-                    f"{s['us_per_step_per_world']:>14.3f} {100 * s['share']:>6.1f}%"
-                )
-            if t["peak_mem_bytes_per_world"] is not None:
-                lines.append(f"  peak device memory (training): {t['peak_mem_bytes_per_world'] / 1024:.1f} KiB per world")
-    return "\n".join(lines)
+            out.append((
+                f"training stages at {p.num_envs} worlds ({t['method']}, {path} update, {t['steps_per_iteration']} "
+                f"steps per iteration; synchronised; total {t['total_ms_per_iteration']:.2f} ms/iteration)",
+                ["stage", "ms/iter", "ms/step", "µs/step/world", "share"],
+                [[n, f"{s['ms_per_iteration']:.3f}", f"{s['ms_per_step']:.3f}", f"{s['us_per_step_per_world']:.3f}",
+                  f"{100 * s['share']:.1f}%"] for n, s in t["stages"].items()],
+            ))
+    return out
+
+
+def format_table(profiles: Sequence[Profile], markdown: bool = False) -> str:
+    """The report as aligned text or, with ``markdown``, as Markdown tables (as docs/PERFORMANCE.md
+    quotes them); the first column is a name, the others are right-aligned numbers."""
+    blocks = []
+    for title, head, rows in _sections(profiles):
+        if markdown:
+            lines = [f"**{title}**", "", "| " + " | ".join(head) + " |",
+                     "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
+            lines += ["| " + " | ".join(r) + " |" for r in rows]
+        else:
+            widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+            lines = [title] + ["  ".join(v.ljust(w) if i == 0 else v.rjust(w) for i, (v, w) in enumerate(zip(r, widths)))
+                               for r in [head, *rows]]
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)
 
 
 def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", out: str | None = None,
@@ -382,7 +404,8 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
         if train_cfg is not None:
             p.train = profile_train(replace(train_cfg, env=replace(base, num_envs=n)), device, iterations)
         profiles.append(p)
-        text = json.dumps([p.to_dict() for p in profiles], indent=2) if fmt == "json" else format_table(profiles)
+        text = (json.dumps([p.to_dict() for p in profiles], indent=2) if fmt == "json"
+                else format_table(profiles, markdown=fmt == "markdown"))
         if out:
             # Rewritten after every world count, so a run stopped at a large count keeps the smaller ones.
             Path(out).write_text(text + "\n")
@@ -396,7 +419,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=50, help="policy steps measured per world count")
     p.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu",
                    help="warp/torch device (default: cuda:0 when present, else cpu)")
-    p.add_argument("--format", choices=("table", "json"), default="table")
+    p.add_argument("--format", choices=("table", "markdown", "json"), default="table",
+                   help="aligned text, Markdown tables (as docs/PERFORMANCE.md quotes them) or JSON")
     p.add_argument("--out", default=None, help="also write the report to this file")
     p.add_argument("--config", default=None, help="run config.json (a TrainConfig) whose settings to profile")
     p.add_argument("--method", choices=METHODS, default=None,
