@@ -326,9 +326,9 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
     if train:
         head += ["train steps/s", "train/raw", "ms/iter", "update"]
     head += ["env KiB/world"] + (["train KiB/world"] if train else [])
+    dicts = [p.to_dict() for p in profiles]
     scaling = []
-    for p in profiles:
-        d = p.to_dict()
+    for p, d in zip(profiles, dicts):
         row = [str(p.num_envs), f"{p.raw_steps_per_s:,.0f}", f"{p.env_steps_per_s:,.0f}", f"{d['env_over_raw']:.3f}",
                f"{1e3 * p.num_envs / p.env_steps_per_s:.3f}"]
         if train:
@@ -338,8 +338,7 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
         row += [_kib(p.peak_mem_bytes_per_world)] + ([_kib(p.train.peak_mem_bytes_per_world)] if train else [])
         scaling.append(row)
     out = [("scaling (peak device memory per world: CUDA only)", head, scaling)]
-    for p in profiles:
-        d = p.to_dict()
+    for p, d in zip(profiles, dicts):
         out.append((
             f"stages at {p.num_envs} worlds (ungraphed, synchronised; total {p.total_ms:.3f} ms/step)",
             ["stage", "ms/step", "µs/step/world", "share"],
