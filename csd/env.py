@@ -254,10 +254,16 @@ class AnymalEnv(VecEnv):
 
         The capture runs on a stream of its own because torch's current stream is, by default, the legacy
         default stream, on which CUDA cannot capture; a graph captured anywhere replays on any stream.
+        That stream is also made the device's current one for the capture: ``wp.ScopedCapture(stream=...)``
+        only records that stream, while ``wp.launch`` (here and inside the solver) launches on the current
+        one.
         """
         capture_stream = wp.Stream(self._wp_device)
         capture_stream.wait_stream(self._stream)
-        with wp.ScopedCapture(device=self._wp_device, stream=capture_stream) as capture:
+        with (
+            wp.ScopedStream(capture_stream, sync_enter=False),
+            wp.ScopedCapture(device=self._wp_device, stream=capture_stream) as capture,
+        ):
             fn()
         self._stream.wait_stream(capture_stream)
         return capture.graph

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+import warp as wp
 
 from csd.config import EnvConfig
 from csd.env import AnymalEnv
@@ -20,6 +21,28 @@ def test_graph_is_captured_and_views_are_zero_copy():
     obs = env.get_observations()
     assert obs["policy"].device.type == "cuda"
     assert obs["policy"].data_ptr() == env._obs[env._parity]["policy"].ptr
+
+
+@wp.kernel
+def _add_one(x: wp.array(dtype=wp.float32)):
+    x[wp.tid()] += 1.0
+
+
+def test_capture_graph_records_the_launches_of_fn():
+    """The graph holds fn's launches (not an empty graph, not launches on another stream): one eager
+    call and two replays add three."""
+    env = AnymalEnv(EnvConfig(num_envs=4), device="cuda:0")
+    x = wp.zeros(8, dtype=wp.float32, device="cuda:0")
+
+    def fn() -> None:
+        wp.launch(_add_one, dim=8, inputs=[x], device="cuda:0")
+
+    with env._on_stream():
+        fn()
+        graph = env.capture_graph(fn)
+        wp.capture_launch(graph)
+        wp.capture_launch(graph)
+    torch.testing.assert_close(wp.to_torch(x), torch.full((8,), 3.0, device="cuda:0"))
 
 
 def test_zero_actions_stand_for_an_episode_on_cuda():
