@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import io
 import json
 import sys
@@ -177,6 +178,9 @@ def _clocked(clock: _StageClock, *parts) -> Iterator[None]:
 
 
 def _reset_peak_memory(device: str) -> None:
+    # Warp's high-water mark cannot be reset: the previous world count's env and runner must be gone
+    # (they hold reference cycles) so that, over ascending world counts, the mark is this count's.
+    gc.collect()
     # torch's memory-stat calls do not initialise CUDA themselves and fail before its first use.
     torch.cuda.init()
     torch.cuda.reset_peak_memory_stats(device)
