@@ -121,3 +121,16 @@ def test_text_report_aligns_every_table():
     for block in format_table(_hand_built_profiles()).split("\n\n"):
         _, *lines = block.splitlines()
         assert len({len(line) for line in lines}) == 1, block
+
+
+def test_clocked_ungraphs_the_env_only_for_the_env_split():
+    from types import SimpleNamespace
+
+    from tools.profile import _clocked, _StageClock
+
+    clock = _StageClock("cpu", 1)
+    for graphed, inside in ((False, False), (True, True)):
+        env = SimpleNamespace(stage_timer="timer", use_graph=True)
+        with _clocked(clock, env, graphed=graphed):
+            assert env.stage_timer is clock and env.use_graph is inside
+        assert env.stage_timer == "timer" and env.use_graph is True

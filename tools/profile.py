@@ -16,7 +16,9 @@ worlds, with a :class:`train.runner.SkillRunner` (``train``):
 * the full iteration (collect ``num_steps_per_env`` steps, returns, PPO update, encoder update), as
   ``SkillRunner.learn`` runs it, after warm-up iterations (graph captures);
 * per stage: the runner's loop body run stage by stage with a device synchronisation between stages,
-  the env step split as above (ungraphed), the learning stages as they run (graphed where they are).
+  everything as it runs in training: on CUDA the env's physics graph is one ``physics`` stage (launched
+  kernel by kernel its solver is about 13 × slower at 4096 worlds, which would swamp the split; the env
+  split above has its parts), the learning stages graphed where they are.
   ``encoder_reward`` is the intrinsic reward inside ``process_env_step``, ``storage`` the rest of it;
   ``update_other`` is what ``update`` does outside the PPO and encoder updates (checks, the final
   read-back). Times are per iteration and per 50 Hz step.
@@ -160,13 +162,14 @@ class Profile:
 
 
 @contextlib.contextmanager
-def _clocked(clock: _StageClock, *parts) -> Iterator[None]:
-    """Install ``clock`` as the stage timer of ``parts`` (env, runner, PPO hook); the env runs its physics
-    launch by launch meanwhile, so pd, solver and contacts are timed apart. Restores both on exit."""
+def _clocked(clock: _StageClock, *parts, graphed: bool = False) -> Iterator[None]:
+    """Install ``clock`` as the stage timer of ``parts`` (env, runner, PPO hook); unless ``graphed``, the env
+    runs its physics launch by launch meanwhile, so pd, solver and contacts are timed apart. Restores
+    both on exit."""
     saved = [(part, part.stage_timer, getattr(part, "use_graph", None)) for part in parts]
     for part in parts:
         part.stage_timer = clock
-        if hasattr(part, "use_graph"):
+        if hasattr(part, "use_graph") and not graphed:
             part.use_graph = False
     try:
         yield
@@ -225,7 +228,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     iteration_s = learn(iterations)
 
     clock = _StageClock(device, iterations)
-    with _clocked(clock, env, runner, alg):
+    with _clocked(clock, env, runner, alg, graphed=True):
         total_s = learn(iterations)
     return TrainProfile(
         method=cfg.objective.method,
