@@ -182,7 +182,7 @@ def _clocked(clock: _StageClock, *parts, graphed: bool = False) -> Iterator[None
 
 def _reset_peak_memory(device: str) -> None:
     # Warp's high-water mark cannot be reset: the previous world count's env and runner must be gone
-    # (they hold reference cycles) so that, over ascending world counts, the mark is this count's.
+    # (they may hold reference cycles) so that, over ascending world counts, the mark is this count's.
     gc.collect()
     # torch's memory-stat calls do not initialise CUDA themselves and fail before its first use.
     torch.cuda.init()
