@@ -142,24 +142,38 @@ class MiniBatchStep:
         """Forget the captured graphs (after the tensors they read were replaced, e.g. by a checkpoint load)."""
         self._graphs.clear()
 
+    @property
+    def graphed(self) -> bool:
+        """Whether the steps run so far replay as CUDA graphs (False before the first CUDA step)."""
+        return self.graph and bool(self._graphs)
+
     def _capture(self, static: torch.Tensor) -> tuple[torch.cuda.CUDAGraph, torch.Tensor] | None:
         """Warm up, capture and restore; ``None`` (and eager steps from then on, with a warning) if the
-        step cannot be captured, so a model that breaks a graph rule still trains, only slower."""
+        step cannot be captured, so a model that breaks a graph rule still trains, only slower.
+
+        The warm-up and the capture share one side stream: autograd runs a parameter's gradient
+        accumulation on the stream its accumulator was created on, and an accumulator made on the warm-up
+        stream but fed from another capture stream is a cross-stream dependency in the graph.
+        """
         restore = self._save_state()
+        device = static.device
+        caller = torch.cuda.current_stream(device)
+        side = torch.cuda.Stream(device=device)
         try:
-            side = torch.cuda.Stream(device=static.device)
-            side.wait_stream(torch.cuda.current_stream(static.device))
+            side.wait_stream(caller)
             with torch.cuda.stream(side):
                 for _ in range(WARMUP_STEPS):
                     self.step(static)
-            torch.cuda.current_stream(static.device).wait_stream(side)
-            for optimizer in self.optimizers:
-                optimizer.zero_grad(set_to_none=True)
-            graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(graph):
-                self.step(static)
+                for optimizer in self.optimizers:
+                    optimizer.zero_grad(set_to_none=True)
+                graph = torch.cuda.CUDAGraph()
+                with torch.cuda.graph(graph, stream=side):
+                    self.step(static)
+            caller.wait_stream(side)
         except RuntimeError as e:
-            torch.cuda.synchronize(static.device)
+            torch.cuda.set_stream(caller)
+            torch.cuda.synchronize(device)
+            _end_generator_capture(device)
             restore()
             self.graph = False
             warnings.warn(f"mini-batch step could not be captured as a CUDA graph, running it eagerly: {e}",
@@ -198,3 +212,20 @@ class MiniBatchStep:
                                 v.zero_()
 
         return restore
+
+
+def _end_generator_capture(device: torch.device) -> None:
+    """Take the CUDA random generator out of capture mode after a capture that failed.
+
+    ``capture_end`` raises before the generator's capture epilogue, which leaves the generator
+    "capturing": every later random draw outside a graph (the policy's action noise) would raise
+    "Offset increment outside graph capture". A complete capture of one trivial kernel runs the
+    prologue and the epilogue again on the same generator state.
+    """
+    x = torch.zeros(1, device=device)
+    side = torch.cuda.Stream(device=device)
+    side.wait_stream(torch.cuda.current_stream(device))
+    with torch.cuda.stream(side):
+        with torch.cuda.graph(torch.cuda.CUDAGraph(), stream=side):
+            x.add_(1.0)
+    torch.cuda.current_stream(device).wait_stream(side)

@@ -66,7 +66,7 @@ class SkillPPO(PPO):
 
     Attributes:
         fast_update: whether the fast path is taken; ``fast_update_fallback`` lists why not when it was
-            asked for.
+            asked for. ``update_path`` says whether its mini-batch steps replay as CUDA graphs.
         stage_timer: called as ``with stage_timer(name):`` around ``"encoder_reward"`` (in
             ``process_env_step``), ``"ppo_update"`` and ``"encoder_update"`` (in ``update``); a no-op
             unless a profiler installs its own.
@@ -391,6 +391,15 @@ class SkillPPO(PPO):
 
     # ----------------------------------------------------------------------------------------------
     # Modes, checkpoints, distribution
+
+    @property
+    def update_path(self) -> str:
+        """``"stock"``, ``"fast"``, or ``"fast, graphed"`` once both updates' mini-batch steps replay as
+        CUDA graphs (a step that could not be captured runs eagerly, with a warning)."""
+        if not self.fast_update:
+            return "stock"
+        graphed = self._policy_minibatch.graphed and self._encoder_minibatch.graphed
+        return "fast, graphed" if graphed else "fast"
 
     def train_mode(self) -> None:
         super().train_mode()

@@ -93,14 +93,19 @@ def _copy_rollout(src: SkillRunner, dst: SkillRunner) -> None:
     dst.alg._reward_sums.copy_(src.alg._reward_sums)
 
 
-def _train(runners: dict[str, SkillRunner], monkeypatch) -> dict[str, tuple[list[dict], list[float], list[float]]]:
+def _train(runners: dict[str, SkillRunner], monkeypatch, hooked: tuple[str, ...] | None = None
+           ) -> dict[str, tuple[list[dict], list[float], list[float]]]:
     """ITERATIONS × (a rollout of the first runner, copied to the others; an update of each). Per runner: the
-    loss dicts, the learning rate before each PPO step and λ after each dual step."""
+    loss dicts, the learning rate before each PPO step and λ after each dual step (for the runners in
+    ``hooked``, default all: the hooks read the device, which a CUDA graph capture forbids, and would
+    run only at capture, not at replay)."""
     logs = {}
     for name, runner in runners.items():
         alg, lrs, lams = runner.alg, [], []
-        alg.optimizer.register_step_pre_hook(lambda opt, *_, lrs=lrs: lrs.append(float(opt.param_groups[0]["lr"])))
-        alg.lagrange.optimizer.register_step_post_hook(lambda *_, alg=alg, lams=lams: lams.append(float(alg.lagrange.value)))
+        if hooked is None or name in hooked:
+            alg.optimizer.register_step_pre_hook(lambda opt, *_, lrs=lrs: lrs.append(float(opt.param_groups[0]["lr"])))
+            alg.lagrange.optimizer.register_step_post_hook(
+                lambda *_, alg=alg, lams=lams: lams.append(float(alg.lagrange.value)))
         logs[name] = ([], lrs, lams)
     first, *others = runners.values()
     for it in range(ITERATIONS):
@@ -124,13 +129,15 @@ def _weights(runner: SkillRunner) -> dict[str, torch.Tensor]:
 
 
 def _assert_same_training(a, b, wa, wb, atol: float) -> None:
+    """Same losses, weights and (where both were recorded) learning rates and λ per step."""
     (losses_a, lrs_a, lams_a), (losses_b, lrs_b, lams_b) = a, b
     for la, lb in zip(losses_a, losses_b, strict=True):
         assert la.keys() == lb.keys()
         for key in la:
             assert math.isclose(la[key], lb[key], rel_tol=1e-4, abs_tol=atol), (key, la[key], lb[key])
-    torch.testing.assert_close(torch.tensor(lrs_a), torch.tensor(lrs_b), rtol=1e-6, atol=0.0)
-    torch.testing.assert_close(torch.tensor(lams_a), torch.tensor(lams_b), rtol=1e-5, atol=0.0)
+    if lrs_a and lrs_b:
+        torch.testing.assert_close(torch.tensor(lrs_a), torch.tensor(lrs_b), rtol=1e-6, atol=0.0)
+        torch.testing.assert_close(torch.tensor(lams_a), torch.tensor(lams_b), rtol=1e-5, atol=0.0)
     assert wa.keys() == wb.keys()
     for key in wa:
         torch.testing.assert_close(wa[key], wb[key], rtol=0.0, atol=atol, msg=key)
@@ -210,16 +217,57 @@ def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, m
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 @pytest.mark.parametrize("method, schedule, desired_kl", CASES)
-def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedule, desired_kl, monkeypatch):
+def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedule, desired_kl, monkeypatch, recwarn):
     runners = {
         name: _runner(_cfg(method, schedule, desired_kl, fast=fast, graphs=graphs), "cuda")
         for name, fast, graphs in (("stock", False, False), ("eager", True, False), ("graphed", True, True))
     }
-    runs = _train(runners, monkeypatch)
+    runs = _train(runners, monkeypatch, hooked=("stock", "eager"))
     weights = {name: _weights(r) for name, r in runners.items()}
+    # No capture fell back to eager steps, and autograd never fed a gradient across streams.
+    assert not [str(w.message) for w in recwarn if "captur" in str(w.message) or "AccumulateGrad" in str(w.message)]
     # One graph per mini-batch size (53 and 54 rows), captured once and replayed.
     assert len(runners["graphed"].alg._policy_minibatch._graphs) == 2
     assert len(runners["graphed"].alg._encoder_minibatch._graphs) == 2
-    assert not runners["eager"].alg._policy_minibatch._graphs
+    assert runners["graphed"].alg.update_path == "fast, graphed" and runners["eager"].alg.update_path == "fast"
     _assert_same_training(runs["eager"], runs["graphed"], weights["eager"], weights["graphed"], atol=1e-6)
     _assert_same_training(runs["stock"], runs["graphed"], weights["stock"], weights["graphed"], atol=1e-5)
+    graphed = runners["graphed"].alg
+    for name in ("eager", "stock"):
+        alg = runners[name].alg
+        assert math.isclose(float(graphed._lr), alg.learning_rate, rel_tol=1e-6), name
+        assert math.isclose(float(graphed.lagrange.value), float(alg.lagrange.value), rel_tol=1e-5), name
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
+def test_a_step_that_cannot_be_captured_runs_eagerly_and_random_draws_still_work():
+    from csd.fast_update import MiniBatchStep, fused_adam
+
+    torch.manual_seed(0)
+    weights = {name: torch.nn.Linear(4, 1).cuda() for name in ("eager", "fallback")}
+    weights["fallback"].load_state_dict(weights["eager"].state_dict())
+    steps = {}
+    for name, layer in weights.items():
+        opt = fused_adam(layer.parameters(), 1e-2, capturable=name == "fallback")
+
+        def step(batch, layer=layer, opt=opt, sync=name == "fallback"):
+            loss = layer(batch).square().mean()
+            if sync:
+                loss.item()  # a host read: capture fails on it
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+        steps[name] = MiniBatchStep(step, list(layer.parameters()), [opt], [], graph=name == "fallback")
+    data = torch.randn(32, 4, device="cuda")
+    index = torch.arange(16, device="cuda")
+    with pytest.warns(RuntimeWarning, match="could not be captured"):
+        steps["fallback"](data, index)
+    steps["eager"](data, index)
+    assert not steps["fallback"].graphed
+    torch.randn(8, device="cuda")  # raised "Offset increment outside graph capture" before the generator was reset
+    for _ in range(3):
+        for s in steps.values():
+            s(data, index)
+    for a, b in zip(weights["eager"].parameters(), weights["fallback"].parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)

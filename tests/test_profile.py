@@ -52,6 +52,7 @@ def test_training_profile_on_cpu(tmp_path, capsys):
     assert set(p["stages"]) == STAGES  # the env part keeps its keys
     t = p["train"]
     assert t["method"] == "lsd" and t["fast_update"] and t["steps_per_iteration"] == 3
+    assert t["update_path"] == "fast"  # CUDA graphs are CUDA-only
     assert set(t["stages"]) == TRAIN_STAGES
     for s in t["stages"].values():
         assert s["ms_per_iteration"] >= 0 and s["ms_per_step"] >= 0 and s["us_per_step_per_world"] >= 0
@@ -76,7 +77,8 @@ def _hand_built_profiles() -> list:
             num_envs=n, device="cuda:0", raw_steps_per_s=raw, env_steps_per_s=env, total_ms=sum(stages.values()),
             stages_ms=stages, kernels=[{"name": "eval_rigid_contacts", "ms_per_step": 0.5, "launches_per_step": 8.0}],
             peak_mem_bytes_per_world=float(rng.uniform(1e4, 1e5)),
-            train=TrainProfile("ours", n == 4096, 24, 3, train, 300.0, {"act": 12.0, "ppo_update": 250.0}, None),
+            train=TrainProfile("ours", n == 4096, "fast, graphed" if n == 4096 else "stock", 24, 3, train, 300.0,
+                               {"act": 12.0, "ppo_update": 250.0}, None),
         ))
     return out
 
@@ -105,7 +107,7 @@ def test_markdown_report_carries_the_json_numbers():
         assert int(cell["worlds"]) == p.num_envs
         assert float(cell["env/raw"]) == pytest.approx(d["env_over_raw"], abs=5e-4)
         assert float(cell["train steps/s"].replace(",", "")) == pytest.approx(d["train"]["train_env_steps_per_s"], abs=0.5)
-        assert cell["update"] == ("fast" if p.train.fast_update else "stock")
+        assert cell["update"] == ("fast, graphed" if p.train.fast_update else "stock")
         assert float(cell["env KiB/world"]) == pytest.approx(p.peak_mem_bytes_per_world / 1024, abs=0.05)
         assert cell["train KiB/world"] == "-"
         stage_head, *stage_rows = tables[f"stages at {p.num_envs} worlds (ungraphed, synchronised; total "

@@ -107,6 +107,7 @@ def _stage_table(stages_ms: dict[str, float], total_ms: float, num_envs: int, st
 class TrainProfile:
     method: str
     fast_update: bool
+    update_path: str
     steps_per_iteration: int
     iterations: int
     train_steps_per_s: float
@@ -119,6 +120,7 @@ class TrainProfile:
         return {
             "method": self.method,
             "fast_update": self.fast_update,
+            "update_path": self.update_path,
             "steps_per_iteration": self.steps_per_iteration,
             "iterations": self.iterations,
             "train_env_steps_per_s": self.train_steps_per_s,
@@ -233,6 +235,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     return TrainProfile(
         method=cfg.objective.method,
         fast_update=alg.fast_update,
+        update_path=alg.update_path,
         steps_per_iteration=steps,
         iterations=iterations,
         train_steps_per_s=env.num_envs * steps / iteration_s,
@@ -341,7 +344,7 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
         if train:
             t = d["train"]
             row += [f"{t['train_env_steps_per_s']:,.0f}", f"{t['train_over_raw']:.3f}", f"{t['ms_per_iteration']:.2f}",
-                    "fast" if t["fast_update"] else "stock"]
+                    t["update_path"]]
         row += [_kib(p.peak_mem_bytes_per_world)] + ([_kib(p.train.peak_mem_bytes_per_world)] if train else [])
         scaling.append(row)
     out = [("scaling (peak device memory per world: CUDA only)", head, scaling)]
@@ -360,7 +363,7 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
             ))
         if p.train is not None:
             t = d["train"]
-            path = "fast" if t["fast_update"] else "stock"
+            path = t["update_path"]
             out.append((
                 f"training stages at {p.num_envs} worlds ({t['method']}, {path} update, {t['steps_per_iteration']} "
                 f"steps per iteration; synchronised; total {t['total_ms_per_iteration']:.2f} ms/iteration)",
