@@ -8,6 +8,7 @@ import os
 import socket
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
@@ -233,6 +234,40 @@ def test_episode_stats_weight_each_step_by_the_worlds_that_ended():
     empty = _EpisodeStats()
     empty.add({"/episode/d_mean": torch.tensor(0.0)}, torch.zeros(3))
     assert "episode/d_mean" not in empty.means(), "no episode ended: nothing to report"
+
+
+def test_episode_stats_match_a_per_entry_reference_on_random_logs():
+    from train.runner import _EpisodeStats
+
+    rng = np.random.default_rng(7)
+    stats = _EpisodeStats()
+    sums, counts, maxima = {}, {}, {}
+    for step in range(12):
+        dones = torch.tensor(rng.random(6) < 0.3, dtype=torch.float32)
+        ended = float(dones.sum())
+        log = {f"/episode_reward/t{i}": torch.tensor(rng.normal(), dtype=torch.float32) for i in range(5)}
+        if step % 3:  # an entry that only some steps report
+            log["/episode/extra"] = float(rng.normal())
+        log["/episode/d_max"] = torch.tensor(rng.normal(), dtype=torch.float32)
+        log["/episode/per_world"] = torch.tensor(rng.normal(size=4), dtype=torch.float32)
+        stats.add(log, dones)
+        for key, value in log.items():
+            v = np.asarray(value, dtype=np.float32)
+            if key.endswith("_max"):
+                if ended:
+                    maxima[key] = max(maxima.get(key, -np.inf), float(v))
+            elif v.ndim == 0:
+                sums[key] = sums.get(key, 0.0) + float(v) * ended
+                counts[key] = counts.get(key, 0.0) + ended
+            else:
+                sums[key] = sums.get(key, 0.0) + float(v.sum())
+                counts[key] = counts.get(key, 0.0) + v.size
+    want = {k.lstrip("/"): sums[k] / counts[k] for k in sums if counts[k] > 0}
+    want |= {k.lstrip("/"): v for k, v in maxima.items()}
+    got = stats.means()
+    assert got.keys() == want.keys()
+    for key in want:
+        assert got[key] == pytest.approx(want[key], rel=1e-5, abs=1e-6), key
 
 
 def test_random_episode_start_spreads_the_anymal_worlds_resets():
