@@ -129,6 +129,16 @@ class AnymalEnv(VecEnv):
             TensorDict({k: t(v) for k, v in bufs.items()} | {"skill": z}, batch_size=[W], device=device)
             for bufs, z in zip(self._obs, self._skills_t, strict=True)
         ]
+        self._base_xy_t = self._next_state_t[:, self.state_slices["base_pos"]][:, :2]
+        # extras["log"] (see _log): per reward term, then the distance mean and max, then overflows.
+        log_keys = [f"/episode_reward/{name}" for name in self.reward_terms]
+        log_keys += ["/episode/distance_mean", "/episode/distance_max", "/solver/overflow_worlds_max"]
+        self._log_buf = torch.zeros(len(log_keys), device=device)
+        self._extras = {
+            "time_outs": self._time_out_t,
+            "log": dict(zip(log_keys, self._log_buf.unbind(0), strict=True)),
+            "next_state": self._next_state_t,
+        }
 
         # Warp work runs on torch's current stream, so torch reads of the views are ordered after it.
         self._stream = wp.stream_from_torch(torch.cuda.current_stream(dev.ordinal)) if dev.is_cuda else None
@@ -295,17 +305,17 @@ class AnymalEnv(VecEnv):
     def _log(self) -> None:
         # Means over the worlds whose episode ended at this step. A step where none ended reports
         # 0, which biases these curves towards 0 only when fewer than about one world ends per step.
-        done = self._done_t
-        count = done.sum().clamp(min=1.0)
-        sums = (self._episode_sums_t * done[:, None]).sum(0) / count
-        log = {f"/episode_reward/{name}": sums[i] for i, name in enumerate(self.reward_terms)}
-        base_xy = self._next_state_t[:, self.state_slices["base_pos"]][:, :2]
-        dist = torch.linalg.norm(base_xy - self._spawn_xy_t, dim=1) * done
-        log["/episode/distance_mean"] = dist.sum() / count
-        log["/episode/distance_max"] = dist.max()
+        # Written in place into one buffer that extras["log"] holds views of (bound once): per entry,
+        # per step arithmetic would be a few kernel launches each.
+        done, buf, n = self._done_t, self._log_buf, len(self.reward_terms)
+        count = done.sum().clamp_(min=1.0)
+        dist = torch.linalg.norm(self._base_xy_t - self._spawn_xy_t, dim=1).mul_(done)
+        torch.mv(self._episode_sums_t.T, done, out=buf[:n])
+        torch.sum(dist, 0, out=buf[n])
+        buf[: n + 1].div_(count)
+        torch.amax(dist, 0, out=buf[n + 1])
         # Worlds whose contact or constraint buffers overflowed since construction (sized from the model).
-        log["/solver/overflow_worlds_max"] = (self._overflow_bits_t != 0).sum().float()
-        self._extras = {"time_outs": self._time_out_t, "log": log, "next_state": self._next_state_t}
+        torch.sum(self._overflow_bits_t != 0, 0, dtype=torch.float32, out=buf[n + 2])
 
     def _reset_done(self) -> None:
         previous, self._parity = self._parity, self._parity ^ 1

@@ -96,6 +96,32 @@ def test_reward_terms_are_named_columns_that_sum_to_the_reward(env):
     assert float(extras["log"]["/solver/overflow_worlds_max"]) == 0.0
 
 
+def test_episode_log_is_the_mean_over_the_worlds_that_ended():
+    env = _env(num_envs=6, episode_length=4, spawn_xy_range=0.3)
+    g = torch.Generator().manual_seed(5)
+    env.episode_length_buf.copy_(torch.tensor([0, 1, 2, 3, 1, 2], dtype=env.episode_length_buf.dtype))
+    for step in range(2):
+        env._actions_t.copy_(torch.rand(env.num_envs, 12, generator=g) - 0.5)
+        for name, stage in env.stages:
+            stage()
+            if name == "log":
+                break
+        done = env._done_t.clone()
+        sums = env._episode_sums_t.clone()
+        xy = env._next_state_t[:, STATE["base_pos"]][:, :2] - env._spawn_xy_t
+        for name, stage in env.stages[[n for n, _ in env.stages].index("log") + 1:]:
+            stage()
+        assert 0 < done.sum() < env.num_envs, step  # a mix of ended and running worlds
+        ended = done > 0
+        dist = torch.linalg.norm(xy[ended], dim=1)
+        log = env._extras["log"]
+        for i, name in enumerate(rewards.TERMS):
+            torch.testing.assert_close(log[f"/episode_reward/{name}"], sums[ended, i].mean(), msg=name)
+        torch.testing.assert_close(log["/episode/distance_mean"], dist.mean())
+        torch.testing.assert_close(log["/episode/distance_max"], dist.max())
+    assert float(log["/solver/overflow_worlds_max"]) == 0.0
+
+
 def test_masked_reset_changes_only_masked_worlds():
     env = _env(num_envs=4, spawn_xy_range=0.5)
     for _ in range(5):
