@@ -53,6 +53,7 @@ def test_training_profile_on_cpu(tmp_path, capsys):
     t = p["train"]
     assert t["method"] == "lsd" and t["fast_update"] and t["steps_per_iteration"] == 3
     assert t["update_path"] == "fast"  # CUDA graphs are CUDA-only
+    assert t["physics_over_raw"] is None  # physics is split into pd, solver and contacts off CUDA
     assert set(t["stages"]) == TRAIN_STAGES
     for s in t["stages"].values():
         assert s["ms_per_iteration"] >= 0 and s["ms_per_step"] >= 0 and s["us_per_step_per_world"] >= 0
@@ -78,7 +79,7 @@ def _hand_built_profiles() -> list:
             stages_ms=stages, kernels=[{"name": "eval_rigid_contacts", "ms_per_step": 0.5, "launches_per_step": 8.0}],
             peak_mem_bytes_per_world=float(rng.uniform(1e4, 1e5)),
             train=TrainProfile("ours", n == 4096, "fast, graphed" if n == 4096 else "stock", 24, 3, train, 300.0,
-                               {"act": 12.0, "ppo_update": 250.0}, None),
+                               {"act": 12.0, "ppo_update": 250.0} | ({"physics": 96.0} if n == 4096 else {}), None),
         ))
     return out
 
@@ -108,6 +109,10 @@ def test_markdown_report_carries_the_json_numbers():
         assert float(cell["env/raw"]) == pytest.approx(d["env_over_raw"], abs=5e-4)
         assert float(cell["train steps/s"].replace(",", "")) == pytest.approx(d["train"]["train_env_steps_per_s"], abs=0.5)
         assert cell["update"] == ("fast, graphed" if p.train.fast_update else "stock")
+        if "physics" in p.train.stages_ms_per_iteration:  # 4 ms per step in training against raw stepping's
+            assert float(cell["physics/raw"]) == pytest.approx(4.0 / (1e3 * p.num_envs / p.raw_steps_per_s), abs=5e-3)
+        else:
+            assert cell["physics/raw"] == "-"
         assert float(cell["env KiB/world"]) == pytest.approx(p.peak_mem_bytes_per_world / 1024, abs=0.05)
         assert cell["train KiB/world"] == "-"
         stage_head, *stage_rows = tables[f"stages at {p.num_envs} worlds (ungraphed, synchronised; total "

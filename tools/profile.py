@@ -129,8 +129,18 @@ class TrainProfile:
             "total_ms_per_iteration": total,
             "total_ms_per_step": total / self.steps_per_iteration,
             "stages": _stage_table(self.stages_ms_per_iteration, total, num_envs, self.steps_per_iteration),
+            "physics_over_raw": self._physics_over_raw(num_envs, raw_steps_per_s),
             "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
         }
+
+    def _physics_over_raw(self, num_envs: int, raw_steps_per_s: float) -> float | None:
+        """The physics graph's time per step in training over raw stepping's (CUDA, where physics is
+        one stage): above 1 where moving, falling and resetting robots need more solver iterations
+        than the standing ones raw stepping measures. None where physics is split into its parts."""
+        ms = self.stages_ms_per_iteration.get("physics")
+        if ms is None:
+            return None
+        return ms / self.steps_per_iteration / (1e3 * num_envs / raw_steps_per_s)
 
 
 @dataclass
@@ -334,7 +344,7 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
     train = all(p.train is not None for p in profiles) and bool(profiles)
     head = ["worlds", "raw steps/s", "env steps/s", "env/raw", "ms/step"]
     if train:
-        head += ["train steps/s", "train/raw", "ms/iter", "update"]
+        head += ["train steps/s", "train/raw", "ms/iter", "physics/raw", "update"]
     head += ["env KiB/world"] + (["train KiB/world"] if train else [])
     dicts = [p.to_dict() for p in profiles]
     scaling = []
@@ -343,8 +353,9 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
                f"{1e3 * p.num_envs / p.env_steps_per_s:.3f}"]
         if train:
             t = d["train"]
+            ratio = t["physics_over_raw"]
             row += [f"{t['train_env_steps_per_s']:,.0f}", f"{t['train_over_raw']:.3f}", f"{t['ms_per_iteration']:.2f}",
-                    t["update_path"]]
+                    "-" if ratio is None else f"{ratio:.2f}", t["update_path"]]
         row += [_kib(p.peak_mem_bytes_per_world)] + ([_kib(p.train.peak_mem_bytes_per_world)] if train else [])
         scaling.append(row)
     out = [("scaling (peak device memory per world: CUDA only)", head, scaling)]
