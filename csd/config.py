@@ -39,7 +39,16 @@ def _require(cond: bool, cls: str, name: str, msg: str) -> None:
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """The Newton world: which robot, from which USD, and the MuJoCo solver settings."""
+    """The Newton world: which robot, from which USD, and the MuJoCo solver settings.
+
+    ``contact_gap`` departs from Newton's default of 0.1 m. Contacts that are detected but not touching
+    make no constraint rows, so they change nothing in the dynamics, but each costs narrowphase and
+    contact-update work. At 0.1 m the shanks' adapter cylinders, 2.6–3.8 cm above the ground when
+    standing, add 12 such contacts to each world's 4 foot contacts, and a flailing robot has about
+    40. At 0.01 m it has about 4. A foot would have to move faster than gap / substep = 4 m/s to
+    reach the ground from outside the gap within one 400 Hz substep. Trajectories are bit-identical
+    to those at 0.1 m (tests/test_env.py).
+    """
 
     robot: str = opt("anymal_c", "robot description name (see robots/)")
     usd: str = opt("", "scene USD to load; empty = the robot's committed scene in robots/")
@@ -49,9 +58,11 @@ class SceneConfig:
     contact_margin_factor: float = opt(
         1.5, "per-world contact and constraint buffers = this × the worst case counted from the model"
     )
+    contact_gap: float = opt(0.01, "contact detection distance beyond touching [m], every shape and the ground")
 
     def __post_init__(self) -> None:
         c = "SceneConfig"
+        _require(self.contact_gap >= 0.0, c, "contact_gap", f"must be >= 0, got {self.contact_gap}")
         _require(self.solver_iterations > 0, c, "solver_iterations", f"must be > 0, got {self.solver_iterations}")
         _require(self.ls_iterations > 0, c, "ls_iterations", f"must be > 0, got {self.ls_iterations}")
         _require(self.contact_margin_factor >= 1.0, c, "contact_margin_factor", "must be >= 1")

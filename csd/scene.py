@@ -156,6 +156,7 @@ class Scene:
         robot_builder = newton.ModelBuilder()
         # Colliders carry no mass: every body's mass properties are authored in the USD.
         robot_builder.default_shape_cfg.density = 0.0
+        robot_builder.rigid_gap = cfg.contact_gap
         loaded = robot_builder.add_usd(
             stage,
             ignore_paths=[re.escape(path) for path, _ in grounds],
@@ -172,7 +173,7 @@ class Scene:
 
         builder = newton.ModelBuilder(gravity=tuple(float(g) for g in robot_builder.gravity))
         builder.replicate(robot_builder, world_count)
-        ground_cfg = newton.ModelBuilder.ShapeConfig(mu=ground_mu)
+        ground_cfg = newton.ModelBuilder.ShapeConfig(mu=ground_mu, gap=cfg.contact_gap)
         self.ground_shape = builder.add_ground_plane(cfg=ground_cfg)
         self.model = builder.finalize(device=self.device)
         self.state = self.model.state()

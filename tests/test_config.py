@@ -80,6 +80,7 @@ def test_leaf_names_are_unique_across_the_tree():
         (lambda: C.EnvConfig(reward_terms=("collisions", "flying"), reward_weights=(1.0, 1.0)), "EnvConfig.reward_terms"),
         (lambda: C.EnvConfig(reward_weights=(1.0,)), "EnvConfig.reward_weights"),
         (lambda: C.EnvConfig(num_envs=0), "EnvConfig.num_envs"),
+        (lambda: C.SceneConfig(contact_gap=-0.01), "SceneConfig.contact_gap"),
         (lambda: C.SkillConfig(skill_dim=4), "SkillConfig.skill_dim"),
         (lambda: C.ObjectiveConfig(method="diayn"), "ObjectiveConfig.method"),
         (lambda: C.TrainConfig(variant="none"), "TrainConfig.variant"),

@@ -122,6 +122,23 @@ def test_episode_log_is_the_mean_over_the_worlds_that_ended():
     assert float(log["/solver/overflow_worlds_max"]) == 0.0
 
 
+def test_a_smaller_contact_gap_drops_contacts_but_not_dynamics():
+    g = torch.Generator().manual_seed(2)
+    actions = [(torch.rand(4, 12, generator=g) - 0.5) * 6 for _ in range(12)]  # flailing: many contacts
+    states, contacts = {}, {}
+    for gap in (0.1, 0.01):
+        cfg = EnvConfig(num_envs=4)
+        env = AnymalEnv(dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, contact_gap=gap)), device="cpu")
+        out, n = [], 0
+        for a in actions:
+            obs, _, _, _ = env.step(a)
+            out.append(obs["state"].clone())
+            n += int(env.scene.solver.mjw_data.nacon.numpy()[0])
+        states[gap], contacts[gap] = torch.stack(out), n
+    assert contacts[0.01] < contacts[0.1] / 2, contacts
+    torch.testing.assert_close(states[0.01], states[0.1], rtol=0.0, atol=1e-6)
+
+
 def test_masked_reset_changes_only_masked_worlds():
     env = _env(num_envs=4, spawn_xy_range=0.5)
     for _ in range(5):
