@@ -42,6 +42,10 @@ class AnymalEnv(VecEnv):
         skill_dim: width of the skill z appended to the policy and critic observations.
         device: ``"cpu"`` or ``"cuda:N"``; warp and torch share it.
         seed: seed of the reset randomisation.
+
+    ``step`` returns the same tensors every step (observations alternate between two buffer sets),
+    refilled in place: the observations, rewards, dones and every tensor of ``extras``, ``"log"``
+    included. A caller that keeps a value past the next step clones it.
     """
 
     def __init__(self, cfg: EnvConfig, skill_dim: int = 2, device: str = "cpu", seed: int = 0) -> None:

@@ -135,8 +135,9 @@ class TrainProfile:
 
     def _physics_over_raw(self, num_envs: int, raw_steps_per_s: float) -> float | None:
         """The physics graph's time per step in training over raw stepping's (CUDA, where physics is
-        one stage): above 1 where moving, falling and resetting robots need more solver iterations
-        than the standing ones raw stepping measures. None where physics is split into its parts."""
+        one stage): above 1 where moving, falling and resetting robots have more contacts and need more
+        solver iterations than the standing ones raw stepping measures. None where physics is split
+        into its parts."""
         ms = self.stages_ms_per_iteration.get("physics")
         if ms is None:
             return None
