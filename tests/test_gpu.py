@@ -61,13 +61,25 @@ def test_zero_actions_stand_for_an_episode_on_cuda():
 def test_cuda_graph_matches_cpu_steps():
     g = torch.Generator().manual_seed(0)
     actions = [torch.rand(4, 12, generator=g) - 0.5 for _ in range(10)]
-    out = {}
+    out, dones = {}, {}
     for device in ("cpu", "cuda:0"):
         env = AnymalEnv(EnvConfig(num_envs=4), device=device)
+        states, done = [], []
         for a in actions:
-            obs, _, _, _ = env.step(a.to(device))
-        out[device] = obs["state"].cpu().clone()
-    torch.testing.assert_close(out["cuda:0"], out["cpu"], atol=2e-3, rtol=1e-3)
+            obs, _, d, _ = env.step(a.to(device))
+            states.append(obs["state"].cpu().clone())
+            done.append(d.cpu().clone())
+        out[device], dones[device] = torch.stack(states), torch.stack(done)
+    # Per step: the largest difference, and in which world and state field, so that a failure tells
+    # divergence that grows step by step (rounding amplified by contacts) from a jump (a reset).
+    fields = [name for name, width in obs_k.STATE_FIELDS for _ in range(width)]
+    diff = (out["cuda:0"] - out["cpu"]).abs()
+    report = []
+    for t in range(len(actions)):
+        w, k = divmod(int(diff[t].argmax()), diff.shape[-1])
+        report.append(f"step {t}: {diff[t].max():.2e} (world {w}, {fields[k]})")
+    assert torch.equal(dones["cuda:0"], dones["cpu"]), "a world ended on one device only:\n" + "\n".join(report)
+    torch.testing.assert_close(out["cuda:0"], out["cpu"], atol=2e-3, rtol=1e-3, msg=lambda m: m + "\n" + "\n".join(report))
 
 
 def test_the_collection_step_makes_no_host_sync():
