@@ -42,6 +42,7 @@ from pathlib import Path
 
 import torch
 import warp as wp
+from tqdm import tqdm
 
 from csd.config import METHODS, EnvConfig, TrainConfig
 
@@ -420,16 +421,23 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
     base = train_cfg.env if train_cfg is not None else cfg or EnvConfig()
     profiles: list[Profile] = []
     text = ""
+    # On stderr, so that a long GPU run shows which world count it is at.
+    bar = tqdm(total=len(num_envs) * (1 if train_cfg is None else 2), desc="profile", unit="part", dynamic_ncols=True)
     for n in num_envs:
+        bar.set_description(f"{n} worlds: env")
         p = profile_env(replace(base, num_envs=n), device, steps)
+        bar.update()
         if train_cfg is not None:
+            bar.set_description(f"{n} worlds: training")
             p.train = profile_train(replace(train_cfg, env=replace(base, num_envs=n)), device, iterations)
+            bar.update()
         profiles.append(p)
         text = (json.dumps([p.to_dict() for p in profiles], indent=2) if fmt == "json"
                 else format_table(profiles, markdown=fmt == "markdown"))
         if out:
             # Rewritten after every world count, so a run stopped at a large count keeps the smaller ones.
             Path(out).write_text(text + "\n")
+    bar.close()
     print(text)
     return profiles
 
