@@ -222,6 +222,9 @@ class PPOConfig:
         "PPO and encoder updates without host syncs in the epoch loop (same maths; multi-GPU uses the stock path)",
     )
     cuda_graphs: bool = opt(True, "replay each fast-update mini-batch step as a CUDA graph (CUDA only)")
+    overlap_updates: bool = opt(
+        True, "with CUDA graphs, run the encoder update on a second CUDA stream beside the PPO update (same maths)"
+    )
 
     def __post_init__(self) -> None:
         c = "PPOConfig"

@@ -62,6 +62,9 @@ class SkillPPO(PPO):
             (see :func:`rsl_rl_cfg`).
         fast_update: take the fast learning path where it applies (see the module docstring).
         cuda_graphs: on the fast path on CUDA, replay each mini-batch step as a CUDA graph.
+        overlap_updates: with ``cuda_graphs``, run the encoder update on a second CUDA stream while the
+            PPO update runs (the two read the rollout and write disjoint state; the host queues both
+            updates' replays in well under their GPU time, so they can share the GPU).
         device, multi_gpu_cfg, **ppo_kwargs: passed on to PPO.
 
     Attributes:
@@ -80,6 +83,7 @@ class SkillPPO(PPO):
         skill_cfg: dict,
         fast_update: bool = True,
         cuda_graphs: bool = True,
+        overlap_updates: bool = True,
         device: str = "cpu",
         multi_gpu_cfg: dict | None = None,
         **ppo_kwargs,
@@ -114,8 +118,13 @@ class SkillPPO(PPO):
         self.stage_timer: StageTimer = untimed
         self.fast_update_fallback = self._fast_path_obstacles() if fast_update else ["not asked for"]
         self.fast_update = not self.fast_update_fallback
+        # The encoder update's own stream (None: after the PPO update, on the current stream).
+        self._encoder_stream: torch.cuda.Stream | None = None
         if self.fast_update:
-            self._init_fast_path(state_dim, cuda_graphs and torch.device(device).type == "cuda")
+            graph = cuda_graphs and torch.device(device).type == "cuda"
+            self._init_fast_path(state_dim, graph)
+            if graph and overlap_updates:
+                self._encoder_stream = torch.cuda.Stream(device=device)
 
     def _fast_path_obstacles(self) -> list[str]:
         """Why the fast path cannot reproduce the stock update here (empty when it can)."""
@@ -215,10 +224,24 @@ class SkillPPO(PPO):
         return loss_dict
 
     def _update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
+        side = self._encoder_stream
+        if side is not None:
+            current = torch.cuda.current_stream(self.device)
+            rollout_ready = torch.cuda.Event()
+            rollout_ready.record(current)
         with self.stage_timer("ppo_update"):
             policy = self._guard_policy_update(self._policy_update_fast)
         with self.stage_timer("encoder_update"):
-            encoder = self._encoder_update_fast(states, next_states, skills)
+            if side is None:
+                encoder = self._encoder_update_fast(states, next_states, skills)
+            else:
+                # Queued after the PPO update on the host, so the random draws keep the stock path's order,
+                # but waiting on the GPU only for the rollout, not for the PPO update.
+                side.wait_event(rollout_ready)
+                with torch.cuda.stream(side):
+                    encoder = self._encoder_update_fast(states, next_states, skills)
+                current.wait_stream(side)
+                encoder.record_stream(current)
         # The update's one host sync.
         values = torch.cat((policy, self._lr.view(1), encoder, self.lagrange.value.view(1))).tolist()
         loss_dict = dict(zip(("value", "surrogate", "entropy"), values[:3]))
@@ -395,11 +418,13 @@ class SkillPPO(PPO):
     @property
     def update_path(self) -> str:
         """``"stock"``, ``"fast"``, or ``"fast, graphed"`` once both updates' mini-batch steps replay as
-        CUDA graphs (a step that could not be captured runs eagerly, with a warning)."""
+        CUDA graphs (a step that could not be captured runs eagerly, with a warning); ``", overlapped"``
+        is added where the encoder update runs on its own stream."""
         if not self.fast_update:
             return "stock"
         graphed = self._policy_minibatch.graphed and self._encoder_minibatch.graphed
-        return "fast, graphed" if graphed else "fast"
+        path = "fast, graphed" if graphed else "fast"
+        return path + (", overlapped" if self._encoder_stream is not None else "")
 
     def train_mode(self) -> None:
         super().train_mode()
@@ -475,6 +500,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int) -> dict:
             "desired_kl": p.desired_kl,
             "fast_update": p.fast_update,
             "cuda_graphs": p.cuda_graphs,
+            "overlap_updates": p.overlap_updates,
             "skill_cfg": {"skill": to_dict(cfg.skill), "objective": to_dict(cfg.objective), "episode_length": episode_length},
         },
         "actor": {

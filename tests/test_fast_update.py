@@ -35,14 +35,15 @@ ITERATIONS = 2
 CASES = [("ours", "adaptive", 8e-3), ("lsd", "adaptive", 1e-7), ("metra", "fixed", 8e-3)]
 
 
-def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, graphs: bool = True) -> C.TrainConfig:
+def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, graphs: bool = True, overlap: bool = True
+         ) -> C.TrainConfig:
     return C.TrainConfig(
         seed=0,
         skill=C.SkillConfig(encoder_hidden=(32, 16)),
         objective=C.ObjectiveConfig(method=method, encoder_epochs=3, encoder_mini_batches=3),
         ppo=C.PPOConfig(actor_hidden=(32, 16), critic_hidden=(32, 16), num_steps_per_env=STEPS, num_learning_epochs=4,
                         num_mini_batches=3, schedule=schedule, desired_kl=desired_kl, fast_update=fast,
-                        cuda_graphs=graphs),
+                        cuda_graphs=graphs, overlap_updates=overlap),
     )
 
 
@@ -219,8 +220,11 @@ def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, m
 @pytest.mark.parametrize("method, schedule, desired_kl", CASES)
 def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedule, desired_kl, monkeypatch, recwarn):
     runners = {
-        name: _runner(_cfg(method, schedule, desired_kl, fast=fast, graphs=graphs), "cuda")
-        for name, fast, graphs in (("stock", False, False), ("eager", True, False), ("graphed", True, True))
+        name: _runner(_cfg(method, schedule, desired_kl, fast=fast, graphs=graphs, overlap=overlap), "cuda")
+        for name, fast, graphs, overlap in (
+            ("stock", False, False, False), ("eager", True, False, False), ("graphed", True, True, True),
+            ("serial", True, True, False),
+        )
     }
     runs = _train(runners, monkeypatch, hooked=("stock", "eager"))
     weights = {name: _weights(r) for name, r in runners.items()}
@@ -229,7 +233,11 @@ def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedu
     # One graph per mini-batch size (53 and 54 rows), captured once and replayed.
     assert len(runners["graphed"].alg._policy_minibatch._graphs) == 2
     assert len(runners["graphed"].alg._encoder_minibatch._graphs) == 2
-    assert runners["graphed"].alg.update_path == "fast, graphed" and runners["eager"].alg.update_path == "fast"
+    assert runners["graphed"].alg.update_path == "fast, graphed, overlapped"
+    assert runners["eager"].alg.update_path == "fast"
+    assert runners["serial"].alg.update_path == "fast, graphed"
+    # The encoder update on its own stream runs the same kernels on the same inputs as after the PPO update.
+    _assert_same_training(runs["serial"], runs["graphed"], weights["serial"], weights["graphed"], atol=1e-6)
     _assert_same_training(runs["eager"], runs["graphed"], weights["eager"], weights["graphed"], atol=1e-6)
     _assert_same_training(runs["stock"], runs["graphed"], weights["stock"], weights["graphed"], atol=1e-5)
     graphed = runners["graphed"].alg
