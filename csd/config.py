@@ -48,6 +48,13 @@ class SceneConfig:
     40. At 0.01 m it has about 4. A foot would have to move faster than gap / substep = 4 m/s to
     reach the ground from outside the gap within one 400 Hz substep. Trajectories are bit-identical
     to those at 0.1 m (tests/test_env.py).
+
+    The contact and constraint buffers are sized for what a robot meets, not for every collider
+    touching the ground at once. That worst case is 252 contacts and 1026 constraint rows per world,
+    while a flailing, falling robot that is never reset peaked at 23 contacts and 46 rows
+    (64 worlds, 120 steps, on the CPU). MuJoCo's solver runs kernels over the whole row buffer every
+    iteration. A world that overflows its buffers is counted in the log
+    (``/solver/overflow_worlds_max``): its extra contacts are dropped for that step.
     """
 
     robot: str = opt("anymal_c", "robot description name (see robots/)")
@@ -55,14 +62,18 @@ class SceneConfig:
     solver_iterations: int = opt(10, "MuJoCo solver (Newton) iterations per substep")
     ls_iterations: int = opt(10, "MuJoCo line-search iterations per substep")
     cone: Literal["pyramidal", "elliptic"] = opt("pyramidal", "friction cone model")
-    contact_margin_factor: float = opt(
-        1.5, "per-world contact and constraint buffers = this × the worst case counted from the model"
+    contact_capacity: int = opt(64, "per-world contact buffer (nconmax); 0 = the worst case counted from the model")
+    constraint_capacity: int = opt(
+        256, "per-world constraint-row buffer (njmax); 0 = the worst case counted from the model"
     )
+    contact_margin_factor: float = opt(1.5, "the worst-case buffers (capacity 0) are this × the count from the model")
     contact_gap: float = opt(0.01, "contact detection distance beyond touching [m], every shape and the ground")
 
     def __post_init__(self) -> None:
         c = "SceneConfig"
         _require(self.contact_gap >= 0.0, c, "contact_gap", f"must be >= 0, got {self.contact_gap}")
+        _require(self.contact_capacity >= 0, c, "contact_capacity", f"must be >= 0, got {self.contact_capacity}")
+        _require(self.constraint_capacity >= 0, c, "constraint_capacity", f"must be >= 0, got {self.constraint_capacity}")
         _require(self.solver_iterations > 0, c, "solver_iterations", f"must be > 0, got {self.solver_iterations}")
         _require(self.ls_iterations > 0, c, "ls_iterations", f"must be > 0, got {self.ls_iterations}")
         _require(self.contact_margin_factor >= 1.0, c, "contact_margin_factor", "must be >= 1")

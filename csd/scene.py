@@ -65,10 +65,10 @@ def _group_normal_force(
 
 
 @wp.kernel
-def _accumulate_overflow(overflow_in: wp.array[wp.int32], seen_out: wp.array[wp.int32]):
-    """seen_out |= overflow_in; both (world_count,) int32 bitmasks of SolverMuJoCo.OverflowBits."""
+def _accumulate_overflow(overflow_in: wp.array[wp.int32], kept: wp.int32, seen_out: wp.array[wp.int32]):
+    """seen_out |= overflow_in & kept; (world_count,) int32 bitmasks of SolverMuJoCo.OverflowBits."""
     w = wp.tid()
-    seen_out[w] = seen_out[w] | overflow_in[w]
+    seen_out[w] = seen_out[w] | (overflow_in[w] & kept)
 
 
 @wp.kernel
@@ -200,10 +200,12 @@ class Scene:
             kinematic_switchable_roots=False,
         )
         # Iteration limits cap the solver's accuracy for a step (hit transiently when a robot falls);
-        # they are not capacity overflows, which stay reported and accumulate in overflow_bits.
+        # they are not capacity overflows. Only the latter are warned about and kept in overflow_bits
+        # (the solver's overflow observable reports both).
         limits = mujoco_warp.OverflowType.ITERATIONS | mujoco_warp.OverflowType.LS_ITERATIONS
         opt = self.solver.mjw_model.opt
         opt.warn_overflow = int(opt.warn_overflow) & ~int(limits)
+        self._capacity_bits = int(mujoco_warp.OverflowType.ALL) & ~int(limits)
         self.contacts = newton.Contacts(self.solver.get_max_contact_count(), 0, device=self.device)
         kinds = {newton.solvers.SolverMuJoCo.ObservableKind.OVERFLOW, newton.solvers.SolverBase.ObservableKind.CONTACT_F}
         self.observables = self.solver.observables(kinds, contacts=self.contacts)
@@ -262,8 +264,9 @@ class Scene:
         return groups
 
     def _capacity(self, b: newton.ModelBuilder) -> tuple[int, int]:
-        """Per-world contact (nconmax) and constraint-row (njmax) buffers: the worst case counted from
-        the colliders of one world against the ground, times ``contact_margin_factor``."""
+        """Per-world contact (nconmax) and constraint-row (njmax) buffers: ``contact_capacity`` and
+        ``constraint_capacity``, or where 0 the worst case counted from the colliders of one world
+        against the ground, times ``contact_margin_factor``."""
         worst_contacts = 0
         for s in range(b.shape_count):
             geo = int(b.shape_type[s])
@@ -276,7 +279,7 @@ class Scene:
         limited = sum(1 for n in self.robot.joint_order if math.isfinite(self.robot.joint(n).lower))
         nconmax = math.ceil(self.cfg.contact_margin_factor * worst_contacts)
         njmax = math.ceil(self.cfg.contact_margin_factor * (worst_contacts * rows_per_contact + limited))
-        return nconmax, njmax
+        return self.cfg.contact_capacity or nconmax, self.cfg.constraint_capacity or njmax
 
     def _setup_contact_groups(self) -> None:
         per_world = np.asarray(self._shape_group)
@@ -300,7 +303,7 @@ class Scene:
         """One physics substep in place: ``state`` ← step(``state``, ``control``)."""
         self.solver.step(self.state, self.state, self.control, self.contacts, dt, observables=self.observables)
         wp.launch(
-            _accumulate_overflow, dim=self.world_count, inputs=[self.observables.overflow],
+            _accumulate_overflow, dim=self.world_count, inputs=[self.observables.overflow, self._capacity_bits],
             outputs=[self._overflow_seen], device=self.device,
         )
 
@@ -344,7 +347,8 @@ class Scene:
 
     @property
     def overflow_bits(self) -> wp.array:
-        """(world_count,) int32: OR of SolverMuJoCo.OverflowBits over every step since the last clear."""
+        """(world_count,) int32: OR of the solver's capacity-overflow bits (SolverMuJoCo.OverflowBits,
+        without the iteration limits) over every step since the last clear."""
         return self._overflow_seen
 
     def overflowed(self) -> bool:

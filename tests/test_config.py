@@ -81,6 +81,7 @@ def test_leaf_names_are_unique_across_the_tree():
         (lambda: C.EnvConfig(reward_weights=(1.0,)), "EnvConfig.reward_weights"),
         (lambda: C.EnvConfig(num_envs=0), "EnvConfig.num_envs"),
         (lambda: C.SceneConfig(contact_gap=-0.01), "SceneConfig.contact_gap"),
+        (lambda: C.SceneConfig(constraint_capacity=-1), "SceneConfig.constraint_capacity"),
         (lambda: C.SkillConfig(skill_dim=4), "SkillConfig.skill_dim"),
         (lambda: C.ObjectiveConfig(method="diayn"), "ObjectiveConfig.method"),
         (lambda: C.TrainConfig(variant="none"), "TrainConfig.variant"),

@@ -122,21 +122,46 @@ def test_episode_log_is_the_mean_over_the_worlds_that_ended():
     assert float(log["/solver/overflow_worlds_max"]) == 0.0
 
 
-def test_a_smaller_contact_gap_drops_contacts_but_not_dynamics():
+def test_contact_gap_and_buffer_sizes_change_cost_not_dynamics():
+    """Newton's default gap (0.1 m) and the worst-case buffers against the defaults: fewer contacts,
+    smaller buffers, the same trajectory bit for bit."""
     g = torch.Generator().manual_seed(2)
     actions = [(torch.rand(4, 12, generator=g) - 0.5) * 6 for _ in range(12)]  # flailing: many contacts
-    states, contacts = {}, {}
-    for gap in (0.1, 0.01):
-        cfg = EnvConfig(num_envs=4)
-        env = AnymalEnv(dataclasses.replace(cfg, scene=dataclasses.replace(cfg.scene, contact_gap=gap)), device="cpu")
+    states, contacts, rows = {}, {}, {}
+    base = EnvConfig(num_envs=4)
+    wide = dataclasses.replace(base.scene, contact_gap=0.1, contact_capacity=0, constraint_capacity=0)
+    for name, scene in (("wide", wide), ("default", base.scene)):
+        env = AnymalEnv(dataclasses.replace(base, scene=scene), device="cpu")
         out, n = [], 0
         for a in actions:
             obs, _, _, _ = env.step(a)
             out.append(obs["state"].clone())
             n += int(env.scene.solver.mjw_data.nacon.numpy()[0])
-        states[gap], contacts[gap] = torch.stack(out), n
-    assert contacts[0.01] < contacts[0.1] / 2, contacts
-    torch.testing.assert_close(states[0.01], states[0.1], rtol=0.0, atol=1e-6)
+        states[name], contacts[name] = torch.stack(out), n
+        rows[name] = env.scene.max_constraints_per_world
+        assert not env.scene.overflowed(), name
+    assert contacts["default"] < contacts["wide"] / 2, contacts
+    assert rows["default"] < rows["wide"] / 2, rows
+    torch.testing.assert_close(states["default"], states["wide"], rtol=0.0, atol=1e-6)
+
+
+def test_overflow_counts_full_buffers_not_iteration_limits():
+    base = EnvConfig(num_envs=2)
+    g = torch.Generator().manual_seed(4)
+    flailing = [(torch.rand(2, 12, generator=g) - 0.5) * 6 for _ in range(6)]
+    # One solver and one line-search iteration: the limits are hit, the buffers are not full.
+    limited = AnymalEnv(dataclasses.replace(base, scene=dataclasses.replace(base.scene, solver_iterations=1,
+                                                                            ls_iterations=1)), device="cpu")
+    for a in flailing:
+        _, _, _, extras = limited.step(a)
+    assert int(limited.scene.observables.overflow.numpy().max()) != 0, "the limits were not hit: no test"
+    assert not limited.scene.overflowed()
+    # Two contacts for four feet on the ground (landed from the spawn height after about 10 steps).
+    small = AnymalEnv(dataclasses.replace(base, scene=dataclasses.replace(base.scene, contact_capacity=2)), device="cpu")
+    for _ in range(20):
+        _, _, _, extras = small.step(torch.zeros(2, 12))
+    assert small.scene.overflowed()
+    assert float(extras["log"]["/solver/overflow_worlds_max"]) == 2.0
 
 
 def test_masked_reset_changes_only_masked_worlds():

@@ -65,7 +65,7 @@ def test_layout(scene):
     assert labels[scene.base_body] == "base"
     assert [labels[i] for i in scene.shank_bodies] == ["LF_SHANK", "RF_SHANK", "LH_SHANK", "RH_SHANK"]
     assert [labels[i] for i in scene.hip_bodies] == ["LF_HIP", "RF_HIP", "LH_HIP", "RH_HIP"]
-    assert scene.max_contacts_per_world > 0 and scene.max_constraints_per_world > 4 * scene.max_contacts_per_world
+    assert (scene.max_contacts_per_world, scene.max_constraints_per_world) == (64, 256)  # SceneConfig's defaults
     text = describe(scene)
     assert "52.13485 kg" in text and "LF_HAA:7" in text
 
