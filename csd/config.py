@@ -236,6 +236,11 @@ class PPOConfig:
     overlap_updates: bool = opt(
         True, "with CUDA graphs, run the encoder update on a second CUDA stream beside the PPO update (same maths)"
     )
+    tf32_updates: bool = opt(
+        False,
+        "TF32 tensor-core matmuls in the PPO and encoder updates (CUDA; not the paper's FP32: products "
+        "rounded to a 10-bit mantissa, sums in FP32); collection stays FP32",
+    )
 
     def __post_init__(self) -> None:
         c = "PPOConfig"

@@ -31,7 +31,8 @@ Two learning paths with the same maths, chosen by ``fast_update`` (:class:`csd.c
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import TypeVar
 
 import torch
@@ -52,6 +53,24 @@ _ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_viola
 _T = TypeVar("_T")
 
 
+@contextmanager
+def _matmul_precision(tf32: bool) -> Iterator[None]:
+    """cuBLAS FP32 matmuls as TF32 (``tf32``) or as torch's process setting, for the block only.
+
+    A CUDA graph captured inside keeps the kernels chosen at capture, so its replays (also inside) agree.
+    """
+    if not tf32:
+        yield
+        return
+    matmul = torch.backends.cuda.matmul
+    before = matmul.fp32_precision
+    matmul.fp32_precision = "tf32"
+    try:
+        yield
+    finally:
+        matmul.fp32_precision = before
+
+
 
 class SkillPPO(PPO):
     """PPO whose reward adds the intrinsic reward of a skill-discovery objective.
@@ -65,6 +84,8 @@ class SkillPPO(PPO):
         overlap_updates: with ``cuda_graphs``, run the encoder update on a second CUDA stream while the
             PPO update runs (the two read the rollout and write disjoint state; the host queues both
             updates' replays in well under their GPU time, so they can share the GPU).
+        tf32_updates: run the PPO and encoder updates' FP32 matmuls on TF32 tensor cores (a departure
+            from the paper's FP32, opt-in; the rollout's forward passes stay FP32).
         device, multi_gpu_cfg, **ppo_kwargs: passed on to PPO.
 
     Attributes:
@@ -84,6 +105,7 @@ class SkillPPO(PPO):
         fast_update: bool = True,
         cuda_graphs: bool = True,
         overlap_updates: bool = True,
+        tf32_updates: bool = False,
         device: str = "cpu",
         multi_gpu_cfg: dict | None = None,
         **ppo_kwargs,
@@ -116,6 +138,7 @@ class SkillPPO(PPO):
         # Device sums over an encoder update's mini-batches: _ENCODER_LOGS.
         self._encoder_sums = torch.zeros(len(_ENCODER_LOGS), device=device)
         self.stage_timer: StageTimer = untimed
+        self.tf32_updates = tf32_updates
         self.fast_update_fallback = self._fast_path_obstacles() if fast_update else ["not asked for"]
         self.fast_update = not self.fast_update_fallback
         # The encoder update's own stream (None: after the PPO update, on the current stream).
@@ -208,10 +231,11 @@ class SkillPPO(PPO):
                 "the rollout's rewards are not finite (the env's reward, extras['next_state'] or φ); "
                 "refusing to update (nothing was saved)"
             )
-        if self.fast_update:
-            loss_dict = self._update_fast(states, next_states, skills)
-        else:
-            loss_dict = self._update_stock(states, next_states, skills)
+        with _matmul_precision(self.tf32_updates):
+            if self.fast_update:
+                loss_dict = self._update_fast(states, next_states, skills)
+            else:
+                loss_dict = self._update_stock(states, next_states, skills)
         loss_dict["intrinsic_reward"], loss_dict["extrinsic_reward"] = intrinsic, extrinsic
         return loss_dict
 
@@ -419,12 +443,15 @@ class SkillPPO(PPO):
     def update_path(self) -> str:
         """``"stock"``, ``"fast"``, or ``"fast, graphed"`` once both updates' mini-batch steps replay as
         CUDA graphs (a step that could not be captured runs eagerly, with a warning); ``", overlapped"``
-        is added where the encoder update runs on its own stream."""
+        is added where the encoder update runs on its own stream, ``", tf32"`` where the updates' matmuls
+        run as TF32."""
         if not self.fast_update:
-            return "stock"
-        graphed = self._policy_minibatch.graphed and self._encoder_minibatch.graphed
-        path = "fast, graphed" if graphed else "fast"
-        return path + (", overlapped" if self._encoder_stream is not None else "")
+            path = "stock"
+        elif self._policy_minibatch.graphed and self._encoder_minibatch.graphed:
+            path = "fast, graphed" + (", overlapped" if self._encoder_stream is not None else "")
+        else:
+            path = "fast"
+        return path + (", tf32" if self.tf32_updates else "")
 
     def train_mode(self) -> None:
         super().train_mode()
@@ -501,6 +528,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int) -> dict:
             "fast_update": p.fast_update,
             "cuda_graphs": p.cuda_graphs,
             "overlap_updates": p.overlap_updates,
+            "tf32_updates": p.tf32_updates,
             "skill_cfg": {"skill": to_dict(cfg.skill), "objective": to_dict(cfg.objective), "episode_length": episode_length},
         },
         "actor": {

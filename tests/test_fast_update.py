@@ -35,15 +35,15 @@ ITERATIONS = 2
 CASES = [("ours", "adaptive", 8e-3), ("lsd", "adaptive", 1e-7), ("metra", "fixed", 8e-3)]
 
 
-def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, graphs: bool = True, overlap: bool = True
-         ) -> C.TrainConfig:
+def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, graphs: bool = True, overlap: bool = True,
+         tf32: bool = False) -> C.TrainConfig:
     return C.TrainConfig(
         seed=0,
         skill=C.SkillConfig(encoder_hidden=(32, 16)),
         objective=C.ObjectiveConfig(method=method, encoder_epochs=3, encoder_mini_batches=3),
         ppo=C.PPOConfig(actor_hidden=(32, 16), critic_hidden=(32, 16), num_steps_per_env=STEPS, num_learning_epochs=4,
                         num_mini_batches=3, schedule=schedule, desired_kl=desired_kl, fast_update=fast,
-                        cuda_graphs=graphs, overlap_updates=overlap),
+                        cuda_graphs=graphs, overlap_updates=overlap, tf32_updates=tf32),
     )
 
 
@@ -214,6 +214,26 @@ def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, m
         for key, value in _weights(fast).items():
             torch.testing.assert_close(_weights(other)[key], value, rtol=0.0, atol=0.0, msg=key)
         _train({"other": other}, monkeypatch)  # the loaded optimisers step
+
+
+@pytest.mark.parametrize("fast, path", [(True, "fast, tf32"), (False, "stock, tf32")])
+def test_tf32_updates_hold_for_the_updates_only(fast, path):
+    runner = _runner(_cfg("ours", "adaptive", 8e-3, fast=fast, tf32=True), "cpu")
+    matmul = torch.backends.cuda.matmul
+    before, seen = matmul.fp32_precision, {}
+
+    @contextlib.contextmanager
+    def timer(name):
+        seen[name] = matmul.fp32_precision
+        yield
+
+    runner.alg.stage_timer = timer
+    _collect(runner, seed=0)
+    runner.alg.update()
+    assert before != "tf32"
+    assert seen == {"encoder_reward": before, "ppo_update": "tf32", "encoder_update": "tf32"}
+    assert matmul.fp32_precision == before
+    assert runner.alg.update_path == path
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
