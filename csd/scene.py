@@ -307,6 +307,13 @@ class Scene:
             outputs=[self._overflow_seen], device=self.device,
         )
 
+    @property
+    def solver_iterations(self) -> wp.array:
+        """(world_count,) int32: the iterations the last substep's constraint solve took per world (at
+        most ``SceneConfig.solver_iterations``). On CUDA the solve iterates until every world has
+        converged, so its cost follows the maximum over the worlds."""
+        return self.solver.mjw_data.solver_niter
+
     def update_contacts(self) -> None:
         """Fill ``contact_force`` from the contacts of the last :meth:`step` (no host sync on CUDA)."""
         self._sensor.update(None, self.contacts, observables=self.observables)

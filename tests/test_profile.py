@@ -28,6 +28,7 @@ def test_profile_json_on_cpu(tmp_path, capsys):
     assert abs(sum(s["share"] for s in p["stages"].values()) - total / p["total_ms_per_step"]) < 1e-9
     assert p["raw_env_steps_per_s"] > 0 and p["env_steps_per_s"] > 0
     assert p["env_over_raw"] == p["env_steps_per_s"] / p["raw_env_steps_per_s"]
+    assert 1 <= p["solver_iterations"] <= C.SceneConfig().solver_iterations
 
 
 TRAIN_STAGES = STAGES | {"act", "check_finite", "encoder_reward", "storage", "episode_stats", "returns", "ppo_update",
@@ -62,6 +63,7 @@ def test_training_profile_on_cpu(tmp_path, capsys):
     assert abs(total - t["total_ms_per_iteration"]) <= 0.1 * t["total_ms_per_iteration"]
     assert sum(s["share"] for s in t["stages"].values()) == pytest.approx(total / t["total_ms_per_iteration"])
     assert t["train_env_steps_per_s"] > 0
+    assert 1 <= t["solver_iterations"] <= C.SceneConfig().solver_iterations
     assert t["train_over_raw"] == pytest.approx(t["train_env_steps_per_s"] / p["raw_env_steps_per_s"])
     assert t["ms_per_iteration"] == pytest.approx(1e3 * 2 * 3 / t["train_env_steps_per_s"])
 
@@ -77,9 +79,10 @@ def _hand_built_profiles() -> list:
         out.append(Profile(
             num_envs=n, device="cuda:0", raw_steps_per_s=raw, env_steps_per_s=env, total_ms=sum(stages.values()),
             stages_ms=stages, kernels=[{"name": "eval_rigid_contacts", "ms_per_step": 0.5, "launches_per_step": 8.0}],
-            peak_mem_bytes_per_world=float(rng.uniform(1e4, 1e5)),
+            peak_mem_bytes_per_world=float(rng.uniform(1e4, 1e5)), solver_iterations=float(rng.uniform(1, 10)),
             train=TrainProfile("ours", n == 4096, "fast, graphed" if n == 4096 else "stock", 24, 3, train, 300.0,
-                               {"act": 12.0, "ppo_update": 250.0} | ({"physics": 96.0} if n == 4096 else {}), None),
+                               {"act": 12.0, "ppo_update": 250.0} | ({"physics": 96.0} if n == 4096 else {}), None,
+                               float(rng.uniform(1, 10))),
         ))
     return out
 
@@ -109,6 +112,8 @@ def test_markdown_report_carries_the_json_numbers():
         assert float(cell["env/raw"]) == pytest.approx(d["env_over_raw"], abs=5e-4)
         assert float(cell["train steps/s"].replace(",", "")) == pytest.approx(d["train"]["train_env_steps_per_s"], abs=0.5)
         assert cell["update"] == ("fast, graphed" if p.train.fast_update else "stock")
+        assert float(cell["solver its"]) == pytest.approx(p.solver_iterations, abs=5e-3)
+        assert float(cell["train solver its"]) == pytest.approx(p.train.solver_iterations, abs=5e-3)
         if "physics" in p.train.stages_ms_per_iteration:  # 4 ms per step in training against raw stepping's
             assert float(cell["physics/raw"]) == pytest.approx(4.0 / (1e3 * p.num_envs / p.raw_steps_per_s), abs=5e-3)
         else:
@@ -141,3 +146,23 @@ def test_clocked_ungraphs_the_env_only_for_the_env_split():
         with _clocked(clock, env, graphed=graphed):
             assert env.stage_timer is clock and env.use_graph is inside
         assert env.stage_timer == "timer" and env.use_graph is True
+
+
+def test_solver_iterations_are_the_maximum_over_worlds_per_probe():
+    import warp as wp
+
+    from tools.profile import _SolverIterations, _StageClock
+
+    rng = np.random.default_rng(5)
+    draws = [rng.integers(1, 11, size=6).astype(np.int32) for _ in range(4)]
+    scene = type("Scene", (), {})()
+    seen = _SolverIterations(scene)
+    clock = _StageClock("cpu", 1, probes={"solver": seen})
+    for d in draws:
+        scene.solver_iterations = wp.array(d, dtype=wp.int32, device="cpu")
+        with clock("solver"):
+            pass
+        with clock("pd"):  # not probed
+            scene.solver_iterations = wp.array(d + 100, dtype=wp.int32, device="cpu")
+    assert seen.maxima == [int(d.max()) for d in draws]
+    assert seen.mean == pytest.approx(np.mean([d.max() for d in draws]))

@@ -23,6 +23,11 @@ worlds, with a :class:`train.runner.SkillRunner` (``train``):
   ``update_other`` is what ``update`` does outside the PPO and encoder updates (checks, the final
   read-back). Times are per iteration and per 50 Hz step.
 
+``solver_iterations`` (env and training): the most iterations any world's constraint solve took, mean
+over the solves seen in the stage split (the env's: every substep of the standing robots raw stepping
+also holds; training's: each step's last substep). On CUDA the solve iterates until every world has
+converged, so this, not the mean over worlds, is what the solver's time follows.
+
 Used by ``csd profile``; ``python -m tools.profile --help`` runs it directly.
 """
 
@@ -66,11 +71,13 @@ def _time(fn: Callable[[], None], steps: int, device: str) -> float:
 class _StageClock:
     """Synchronised wall time of named, possibly nested stages; a stage's time excludes its sub-stages."""
 
-    def __init__(self, device: str, divisor: int) -> None:
+    def __init__(self, device: str, divisor: int, probes: dict[str, Callable[[], None]] | None = None) -> None:
         self.device = device
         self.divisor = divisor
         self.ms: dict[str, float] = defaultdict(float)
         self._children: list[float] = []
+        # Called after the named stage, outside its time (the stage must not be nested in another).
+        self.probes = probes or {}
 
     @contextlib.contextmanager
     def __call__(self, name: str) -> Iterator[None]:
@@ -86,6 +93,23 @@ class _StageClock:
             self.ms[name] += 1e3 * (elapsed - inner) / self.divisor
             if self._children:
                 self._children[-1] += elapsed
+            if name in self.probes:
+                self.probes[name]()
+
+
+class _SolverIterations:
+    """The most iterations any world's solve took, per probed solve (a host read: stage split only)."""
+
+    def __init__(self, scene) -> None:
+        self.scene = scene
+        self.maxima: list[int] = []
+
+    def __call__(self) -> None:
+        self.maxima.append(int(wp.to_torch(self.scene.solver_iterations).max()))
+
+    @property
+    def mean(self) -> float:
+        return sum(self.maxima) / len(self.maxima)
 
 
 def _stage_table(stages_ms: dict[str, float], total_ms: float, num_envs: int, steps_per_unit: int = 1) -> dict:
@@ -115,6 +139,7 @@ class TrainProfile:
     total_ms_per_iteration: float
     stages_ms_per_iteration: dict[str, float]
     peak_mem_bytes_per_world: float | None
+    solver_iterations: float
 
     def to_dict(self, num_envs: int, raw_steps_per_s: float) -> dict:
         total = self.total_ms_per_iteration
@@ -131,6 +156,7 @@ class TrainProfile:
             "total_ms_per_step": total / self.steps_per_iteration,
             "stages": _stage_table(self.stages_ms_per_iteration, total, num_envs, self.steps_per_iteration),
             "physics_over_raw": self._physics_over_raw(num_envs, raw_steps_per_s),
+            "solver_iterations": self.solver_iterations,
             "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
         }
 
@@ -155,6 +181,7 @@ class Profile:
     stages_ms: dict[str, float]
     kernels: list[dict]
     peak_mem_bytes_per_world: float | None
+    solver_iterations: float
     train: TrainProfile | None = None
 
     def to_dict(self) -> dict:
@@ -169,6 +196,7 @@ class Profile:
             "stages": _stage_table(self.stages_ms, total, self.num_envs),
             "top_kernels": self.kernels,
             "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
+            "solver_iterations": self.solver_iterations,
         }
         if self.train is not None:
             out["train"] = self.train.to_dict(self.num_envs, self.raw_steps_per_s)
@@ -241,7 +269,8 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     learn(warmup)
     iteration_s = learn(iterations)
 
-    clock = _StageClock(device, iterations)
+    iterations_seen = _SolverIterations(env.scene)  # each step's last substep (CUDA), or every substep
+    clock = _StageClock(device, iterations, probes={"physics": iterations_seen, "solver": iterations_seen})
     with _clocked(clock, env, runner, alg, graphed=True):
         total_s = learn(iterations)
     return TrainProfile(
@@ -254,6 +283,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
         total_ms_per_iteration=1e3 * total_s,
         stages_ms_per_iteration=dict(clock.ms),
         peak_mem_bytes_per_world=_peak_bytes_per_world(device, env.num_envs) if cuda else None,
+        solver_iterations=iterations_seen.mean,
     )
 
 
@@ -303,7 +333,8 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
     env.reset_all()
 
     # Stage split, ungraphed, synchronised between stages.
-    clock = _StageClock(device, steps)
+    iterations_seen = _SolverIterations(env.scene)  # of every substep
+    clock = _StageClock(device, steps, probes={"solver": iterations_seen})
     kernel_s: dict[str, float] = defaultdict(float)
     kernel_n: dict[str, int] = defaultdict(int)
     if cuda:
@@ -333,6 +364,7 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
         stages_ms=dict(clock.ms),
         kernels=kernels,
         peak_mem_bytes_per_world=peak,
+        solver_iterations=iterations_seen.mean,
     )
 
 
@@ -344,20 +376,20 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
     """The report as (title, header, rows) tables: the scaling table, then per world count its env
     stages, top kernels and training stages."""
     train = all(p.train is not None for p in profiles) and bool(profiles)
-    head = ["worlds", "raw steps/s", "env steps/s", "env/raw", "ms/step"]
+    head = ["worlds", "raw steps/s", "env steps/s", "env/raw", "ms/step", "solver its"]
     if train:
-        head += ["train steps/s", "train/raw", "ms/iter", "physics/raw", "update"]
+        head += ["train steps/s", "train/raw", "ms/iter", "physics/raw", "train solver its", "update"]
     head += ["env KiB/world"] + (["train KiB/world"] if train else [])
     dicts = [p.to_dict() for p in profiles]
     scaling = []
     for p, d in zip(profiles, dicts):
         row = [str(p.num_envs), f"{p.raw_steps_per_s:,.0f}", f"{p.env_steps_per_s:,.0f}", f"{d['env_over_raw']:.3f}",
-               f"{1e3 * p.num_envs / p.env_steps_per_s:.3f}"]
+               f"{1e3 * p.num_envs / p.env_steps_per_s:.3f}", f"{p.solver_iterations:.2f}"]
         if train:
             t = d["train"]
             ratio = t["physics_over_raw"]
             row += [f"{t['train_env_steps_per_s']:,.0f}", f"{t['train_over_raw']:.3f}", f"{t['ms_per_iteration']:.2f}",
-                    "-" if ratio is None else f"{ratio:.2f}", t["update_path"]]
+                    "-" if ratio is None else f"{ratio:.2f}", f"{t['solver_iterations']:.2f}", t["update_path"]]
         row += [_kib(p.peak_mem_bytes_per_world)] + ([_kib(p.train.peak_mem_bytes_per_world)] if train else [])
         scaling.append(row)
     out = [("scaling (peak device memory per world: CUDA only)", head, scaling)]
