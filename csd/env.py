@@ -257,8 +257,11 @@ class AnymalEnv(VecEnv):
         self.scene.step(self.cfg.control.sim_dt)
 
     def _capture(self) -> None:
-        # Warm up outside the capture so lazily allocated solver buffers exist before recording.
+        # Warm up outside the capture so lazily allocated solver buffers exist before recording. The
+        # reset after it must not count as a reset: the counters pick the spawn draws, and a seed has to
+        # spawn the same worlds on the CPU, which does not warm up.
         self.simulate()
+        self._reset_count.zero_()
         self.reset_all()
         self._graph = self.capture_graph(self.simulate)
 

@@ -61,15 +61,19 @@ def test_zero_actions_stand_for_an_episode_on_cuda():
 def test_cuda_graph_matches_cpu_steps():
     g = torch.Generator().manual_seed(0)
     actions = [torch.rand(4, 12, generator=g) - 0.5 for _ in range(10)]
-    out, dones = {}, {}
+    out, dones, spawns = {}, {}, {}
     for device in ("cpu", "cuda:0"):
         env = AnymalEnv(EnvConfig(num_envs=4), device=device)
+        spawns[device] = env.get_observations()["state"].cpu().clone()
         states, done = [], []
         for a in actions:
             obs, _, d, _ = env.step(a.to(device))
             states.append(obs["state"].cpu().clone())
             done.append(d.cpu().clone())
         out[device], dones[device] = torch.stack(states), torch.stack(done)
+    # The same seed spawns the same worlds (the CUDA env's warm-up before its graph capture resets the
+    # worlds once more, which must not advance the spawn draws).
+    torch.testing.assert_close(spawns["cuda:0"], spawns["cpu"], atol=1e-5, rtol=1e-5)
     # Per step: the largest difference, and in which world and state field, so that a failure tells
     # divergence that grows step by step (rounding amplified by contacts) from a jump (a reset).
     fields = [name for name, width in obs_k.STATE_FIELDS for _ in range(width)]
