@@ -179,6 +179,18 @@ def test_masked_reset_changes_only_masked_worlds():
     torch.testing.assert_close(after[mask, 2], torch.full((2,), env.cfg.spawn_height))
 
 
+def test_the_warm_up_before_a_graph_capture_keeps_the_spawns(monkeypatch):
+    """On CUDA the env steps and resets once more before capturing its physics graph; that reset must
+    not advance the spawn draws, or one seed spawns other worlds on CUDA than on the CPU. Here the
+    capture itself is left out."""
+    fresh = _env(spawn_xy_range=0.5)
+    env = _env(spawn_xy_range=0.5)
+    monkeypatch.setattr(AnymalEnv, "capture_graph", lambda self, fn: None)
+    env._capture()
+    assert torch.equal(wp.to_torch(env.scene.joint_q_2d), wp.to_torch(fresh.scene.joint_q_2d))
+    assert torch.equal(wp.to_torch(env._reset_count), wp.to_torch(fresh._reset_count))
+
+
 def test_skill_hook_draws_for_reset_worlds_only():
     env = _env(num_envs=3)
     calls = []
