@@ -71,7 +71,6 @@ def _matmul_precision(tf32: bool) -> Iterator[None]:
         matmul.fp32_precision = before
 
 
-
 class SkillPPO(PPO):
     """PPO whose reward adds the intrinsic reward of a skill-discovery objective.
 
