@@ -238,8 +238,8 @@ class PPOConfig:
     )
     tf32_updates: bool = opt(
         False,
-        "TF32 tensor-core matmuls in the PPO and encoder updates (CUDA; not the paper's FP32: products "
-        "rounded to a 10-bit mantissa, sums in FP32); collection stays FP32",
+        "TF32 tensor-core matmuls in the PPO and encoder updates (CUDA; not the stock FP32: inputs "
+        "rounded to a 10-bit mantissa, accumulated in FP32); collection stays FP32",
     )
 
     def __post_init__(self) -> None:

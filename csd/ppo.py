@@ -84,7 +84,7 @@ class SkillPPO(PPO):
             PPO update runs (the two read the rollout and write disjoint state; the host queues both
             updates' replays in well under their GPU time, so they can share the GPU).
         tf32_updates: run the PPO and encoder updates' FP32 matmuls on TF32 tensor cores (a departure
-            from the paper's FP32, opt-in; the rollout's forward passes stay FP32).
+            from the stock FP32 maths, opt-in; the rollout's forward passes stay FP32).
         device, multi_gpu_cfg, **ppo_kwargs: passed on to PPO.
 
     Attributes:
