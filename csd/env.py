@@ -34,6 +34,26 @@ from kernels import pd, reset, rewards, terminations
 SkillHook = Callable[[torch.Tensor, torch.Tensor], None]
 
 
+def check_device(device: str, name: str = "device") -> str:
+    """``device`` if it is the CPU or a CUDA device that torch sees here, else a ValueError that names
+    ``name`` (the field or flag it came from) and says what this machine has. Checked before any work,
+    so that a wrong flag fails at once, with its name, instead of deep inside Warp or torch."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        dev = None
+    if dev is None or dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"{name}: {device!r} is not a device (cpu, cuda or cuda:N)")
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"{name}: {device!r} asked for, but this torch ({torch.__version__}) sees no CUDA device")
+        if dev.index is not None and dev.index >= count:
+            raise ValueError(f"{name}: {device!r} asked for, but this machine has {count} CUDA device(s), "
+                             f"cuda:0 to cuda:{count - 1}")
+    return device
+
+
 class AnymalEnv(VecEnv):
     """N ANYmal-C worlds on flat ground, stepped at 50 Hz with a 400 Hz PD loop.
 
@@ -50,7 +70,7 @@ class AnymalEnv(VecEnv):
 
     def __init__(self, cfg: EnvConfig, skill_dim: int = 2, device: str = "cpu", seed: int = 0) -> None:
         self.cfg = cfg
-        self.device = device
+        self.device = check_device(device)
         self.num_envs = cfg.num_envs
         self.num_actions = 12
         self.max_episode_length = cfg.episode_length

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+import torch
+
 from train.cli import main
 
 ROBOTS = Path(__file__).resolve().parent.parent / "robots"
@@ -66,3 +69,25 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     assert main(argv) == 2
     assert "already holds checkpoints" in capsys.readouterr().err
     assert ckpt.read_bytes() == before
+
+
+def test_a_device_this_machine_lacks_is_a_clear_error_before_any_work(tmp_path, capsys):
+    from csd.env import check_device
+
+    assert check_device("cpu") == "cpu"
+    beyond = f"cuda:{torch.cuda.device_count()}"  # one past the last CUDA device, or the first where none
+    for bad, says in (("gpu", "not a device"), ("cuda:x", "not a device"), (beyond, "CUDA device")):
+        with pytest.raises(ValueError, match=f"TrainConfig.device: '{bad}'.*{says}"):
+            check_device(bad, "TrainConfig.device")
+    run_dir = tmp_path / "run"
+    assert main(["train", "--device", beyond, "--iterations", "1", "--run-dir", str(run_dir)]) == 2
+    assert f"TrainConfig.device: '{beyond}'" in capsys.readouterr().err
+    assert not run_dir.exists()
+    for argv, flag in ((["--device", beyond], "--device"), (["--device", "cpu", "--steps", "0"], "--steps"),
+                       (["--device", "cpu", "--num-envs", "2", "0"], "--num-envs")):
+        assert main(["profile", "--num-envs", "2", "--steps", "1", *argv]) == 2
+        assert capsys.readouterr().err.startswith(f"csd: error: {flag}:")
+    assert main(["scene", "info", "--device", "gpu"]) == 2
+    assert "--device: 'gpu'" in capsys.readouterr().err
+    assert main(["eval", "speed", "--checkpoint", str(tmp_path / "model_1.pt"), "--device", "gpu"]) == 2
+    assert "--device: 'gpu'" in capsys.readouterr().err

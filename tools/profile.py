@@ -444,8 +444,15 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
     and update settings are profiled; ``method`` overrides its objective. ``iterations``: training
     iterations measured (and as many split by stage), after two warm-up iterations.
     """
+    from csd.env import check_device
+
     if method is not None and method not in METHODS:
         raise ValueError(f"--method: unknown method {method!r}; known: {', '.join(METHODS)}")
+    # Before any world is built: a bad flag should not cost a scene build to find out.
+    check_device(device, "--device")
+    for flag, value in (("--steps", steps), ("--iterations", iterations), *(("--num-envs", n) for n in num_envs)):
+        if value <= 0:
+            raise ValueError(f"{flag}: must be > 0, got {value}")
     train_cfg = cfg if isinstance(cfg, TrainConfig) else None
     if method is not None:
         train_cfg = train_cfg or TrainConfig(env=cfg or EnvConfig())

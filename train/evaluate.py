@@ -116,9 +116,11 @@ class LoadedRun:
 
 
 def resolve_device(device: str) -> str:
+    from csd.env import check_device
+
     if device == "auto":
         return "cuda:0" if torch.cuda.is_available() else "cpu"
-    return device
+    return check_device(device, "--device")
 
 
 def read_checkpoint(path: str | Path) -> dict:

@@ -358,8 +358,10 @@ class SkillRunner(OnPolicyRunner):
 
 
 def _resolve_device(cfg: TrainConfig, local_rank: int) -> tuple[TrainConfig, str]:
+    from csd.env import check_device
+
     if cfg.device != "auto":
-        return cfg, cfg.device
+        return cfg, check_device(cfg.device, "TrainConfig.device")
     if torch.cuda.is_available():
         return cfg, f"cuda:{local_rank}"
     print(f"no CUDA device: a quick CPU run ({QUICK_CPU_NUM_ENVS} envs, {QUICK_CPU_ITERATIONS} iterations)")
