@@ -21,8 +21,10 @@ from typing import Any, Literal, get_args, get_origin
 
 from kernels.rewards import TERMS
 
-METHODS = ("ours", "lsd", "metra")
-VARIANTS = ("full", "intrinsic-only", "termination", "contact-avoidance")
+Method = Literal["ours", "lsd", "metra"]
+Variant = Literal["full", "intrinsic-only", "termination", "contact-avoidance"]
+METHODS: tuple[str, ...] = get_args(Method)
+VARIANTS: tuple[str, ...] = get_args(Variant)
 
 
 def opt(default: Any, help: str) -> Any:
@@ -35,6 +37,44 @@ def opt(default: Any, help: str) -> Any:
 def _require(cond: bool, cls: str, name: str, msg: str) -> None:
     if not cond:
         raise ValueError(f"{cls}.{name}: {msg}")
+
+
+def _expected(hint: Any) -> str:
+    """What a value of type ``hint`` looks like, for error messages."""
+    if get_origin(hint) is tuple:
+        return f"a list of {_expected(get_args(hint)[0])}s"
+    if dataclasses.is_dataclass(hint):
+        return f"a {hint.__name__}"
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(hint, str(hint))
+
+
+def _conforms(value: Any, hint: Any) -> bool:
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    if get_origin(hint) is tuple:
+        return isinstance(value, tuple) and all(_conforms(v, get_args(hint)[0]) for v in value)
+    if dataclasses.is_dataclass(hint):
+        return isinstance(value, hint)
+    return True
+
+
+def _check_fields(cfg: Any) -> None:
+    """Every field of ``cfg`` against its annotation (so a JSON string where a number belongs, or a typo
+    in a choice, is an error that names the field, not a TypeError deep inside the run)."""
+    cls = type(cfg).__name__
+    for name, hint in typing.get_type_hints(type(cfg)).items():
+        value = getattr(cfg, name)
+        if get_origin(hint) is Literal:
+            choices = get_args(hint)
+            _require(value in choices, cls, name, f"unknown {name} {value!r}; known: {', '.join(choices)}")
+        else:
+            _require(_conforms(value, hint), cls, name, f"must be {_expected(hint)}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -70,6 +110,7 @@ class SceneConfig:
     contact_gap: float = opt(0.01, "contact detection distance beyond touching [m], every shape and the ground")
 
     def __post_init__(self) -> None:
+        _check_fields(self)
         c = "SceneConfig"
         _require(self.contact_gap >= 0.0, c, "contact_gap", f"must be >= 0, got {self.contact_gap}")
         _require(self.contact_capacity >= 0, c, "contact_capacity", f"must be >= 0, got {self.contact_capacity}")
@@ -100,6 +141,7 @@ class ControlConfig:
     armature: float = opt(0.06, "joint armature [kg·m²] (reflected rotor inertia)")
 
     def __post_init__(self) -> None:
+        _check_fields(self)
         c = "ControlConfig"
         _require(self.substeps > 0, c, "substeps", f"must be > 0, got {self.substeps}")
         _require(self.sim_dt > 0, c, "sim_dt", f"must be > 0, got {self.sim_dt}")
@@ -141,6 +183,7 @@ class EnvConfig:
     control: ControlConfig = field(default_factory=ControlConfig)
 
     def __post_init__(self) -> None:
+        _check_fields(self)
         c = "EnvConfig"
         _require(self.num_envs > 0, c, "num_envs", f"must be > 0, got {self.num_envs}")
         _require(self.episode_length > 0, c, "episode_length", f"must be > 0, got {self.episode_length}")
@@ -153,6 +196,9 @@ class EnvConfig:
             f"needs one weight per term: {len(self.reward_terms)} terms, {len(self.reward_weights)} weights",
         )
         _require(all(w >= 0 for w in self.reward_weights), c, "reward_weights", "weights are magnitudes (>= 0)")
+        _require(self.spawn_height > 0, c, "spawn_height", f"must be > 0, got {self.spawn_height}")
+        for name in ("spawn_xy_range", "spawn_yaw_range", "joint_noise", "contact_threshold", "air_time_target"):
+            _require(getattr(self, name) >= 0, c, name, f"must be >= 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -164,17 +210,19 @@ class SkillConfig:
     encoder_hidden: tuple[int, ...] = opt((256, 128, 64), "encoder MLP hidden sizes (ReLU)")
 
     def __post_init__(self) -> None:
+        _check_fields(self)
         c = "SkillConfig"
         _require(self.skill_dim in (2, 3), c, "skill_dim", f"must be 2 or 3, got {self.skill_dim}")
         _require(self.skill_radius > 0, c, "skill_radius", "must be > 0")
-        _require(all(h > 0 for h in self.encoder_hidden), c, "encoder_hidden", "sizes must be > 0")
+        _require(bool(self.encoder_hidden) and all(h > 0 for h in self.encoder_hidden), c, "encoder_hidden",
+                 f"one or more sizes, each > 0, got {list(self.encoder_hidden)}")
 
 
 @dataclass(frozen=True)
 class ObjectiveConfig:
     """Skill-discovery objective, its Lagrangian constraint and the encoder optimiser."""
 
-    method: Literal["ours", "lsd", "metra"] = opt("ours", "skill-discovery objective")
+    method: Method = opt("ours", "skill-discovery objective")
     sigma: float = opt(
         1e-3, "intrinsic reward scale σ in 1/(1+σe) (ours); e = ‖NΔφ−z‖² is O(R²) = O(2500) at the start"
     )
@@ -191,13 +239,12 @@ class ObjectiveConfig:
     )
 
     def __post_init__(self) -> None:
+        _check_fields(self)
         c = "ObjectiveConfig"
-        _require(self.norm in ("l2", "mean"), c, "norm", f"must be 'l2' or 'mean', got {self.norm!r}")
         _require(self.lambda_lr > 0, c, "lambda_lr", "must be > 0")
         _require(self.slack >= 0, c, "slack", "must be >= 0")
         _require(self.encoder_lr > 0, c, "encoder_lr", "must be > 0")
         _require(self.intrinsic_weight >= 0, c, "intrinsic_weight", "must be >= 0")
-        _require(self.method in METHODS, c, "method", f"unknown method {self.method!r}; known: {', '.join(METHODS)}")
         _require(self.sigma > 0, c, "sigma", "must be > 0")
         _require(self.smooth_l1_beta > 0, c, "smooth_l1_beta", "must be > 0")
         _require(self.lambda_init > 0, c, "lambda_init", "must be > 0 (it is log-parameterised)")
@@ -243,18 +290,27 @@ class PPOConfig:
     )
 
     def __post_init__(self) -> None:
+        _check_fields(self)
         c = "PPOConfig"
         _require(self.num_steps_per_env > 0, c, "num_steps_per_env", "must be > 0")
         _require(self.num_learning_epochs > 0, c, "num_learning_epochs", "must be > 0")
         _require(self.num_mini_batches > 0, c, "num_mini_batches", "must be > 0")
         _require(0 < self.gamma <= 1, c, "gamma", "must be in (0, 1]")
+        _require(0 <= self.lam <= 1, c, "lam", f"must be in [0, 1], got {self.lam}")
+        for name in ("actor_hidden", "critic_hidden"):
+            sizes = getattr(self, name)
+            _require(bool(sizes) and all(h > 0 for h in sizes), c, name, f"one or more sizes, each > 0, got {list(sizes)}")
+        for name in ("init_noise_std", "clip_param", "learning_rate", "desired_kl", "max_grad_norm"):
+            _require(getattr(self, name) > 0, c, name, f"must be > 0, got {getattr(self, name)}")
+        for name in ("entropy_coef", "value_loss_coef"):
+            _require(getattr(self, name) >= 0, c, name, f"must be >= 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run."""
 
-    variant: Literal["full", "intrinsic-only", "termination", "contact-avoidance"] = opt(
+    variant: Variant = opt(
         "full", "the paper's ablation: which extrinsic terms and terminations are on"
     )
     iterations: int = opt(1500, "PPO iterations")
@@ -272,8 +328,8 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
+        _check_fields(self)
         c = "TrainConfig"
-        _require(self.variant in VARIANTS, c, "variant", f"unknown variant {self.variant!r}; known: {', '.join(VARIANTS)}")
         _require(self.iterations >= 0, c, "iterations", "must be >= 0")
         _require(self.save_interval > 0, c, "save_interval", "must be > 0")
 
@@ -288,7 +344,10 @@ def to_dict(cfg: Any) -> dict:
 
 
 def from_dict(cls: type, data: dict, where: str = "") -> Any:
-    """Build ``cls`` from a nested dictionary, rejecting unknown keys by name."""
+    """Build ``cls`` from a nested dictionary, rejecting unknown keys by name (and values of the wrong
+    type, see :func:`_check_fields`); integers are accepted where a float belongs."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where or cls.__name__}: must be a JSON object of {cls.__name__} fields, got {data!r}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
@@ -302,6 +361,8 @@ def from_dict(cls: type, data: dict, where: str = "") -> Any:
         if dataclasses.is_dataclass(hint):
             kwargs[f.name] = from_dict(hint, value, f"{where or cls.__name__}.{f.name}")
         elif get_origin(hint) is tuple:
+            if not isinstance(value, list | tuple):
+                raise ValueError(f"{cls.__name__}.{f.name}: must be {_expected(hint)}, got {value!r}")
             kwargs[f.name] = tuple(value)
         else:
             kwargs[f.name] = value
@@ -317,7 +378,10 @@ def load(cls: type, path: str | Path) -> Any:
         data = json.loads(p.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"config file {p} is not valid JSON: {e}") from e
-    return from_dict(cls, data, where=str(p))
+    try:
+        return from_dict(cls, data, where=str(p))
+    except ValueError as e:
+        raise ValueError(e.args[0] if str(e).startswith(str(p)) else f"{p}: {e}") from e
 
 
 def _leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:

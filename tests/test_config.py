@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import typing
 
 import pytest
 
@@ -85,6 +86,15 @@ def test_leaf_names_are_unique_across_the_tree():
         (lambda: C.SkillConfig(skill_dim=4), "SkillConfig.skill_dim"),
         (lambda: C.ObjectiveConfig(method="diayn"), "ObjectiveConfig.method"),
         (lambda: C.TrainConfig(variant="none"), "TrainConfig.variant"),
+        (lambda: C.SceneConfig(cone="round"), "SceneConfig.cone"),
+        (lambda: C.PPOConfig(actor_hidden=(512, -1)), "PPOConfig.actor_hidden"),
+        (lambda: C.PPOConfig(critic_hidden=()), "PPOConfig.critic_hidden"),
+        (lambda: C.PPOConfig(learning_rate=0.0), "PPOConfig.learning_rate"),
+        (lambda: C.PPOConfig(lam=1.5), "PPOConfig.lam"),
+        (lambda: C.PPOConfig(entropy_coef=-0.1), "PPOConfig.entropy_coef"),
+        (lambda: C.SkillConfig(encoder_hidden=()), "SkillConfig.encoder_hidden"),
+        (lambda: C.EnvConfig(spawn_height=0.0), "EnvConfig.spawn_height"),
+        (lambda: C.EnvConfig(joint_noise=-0.1), "EnvConfig.joint_noise"),
     ],
 )
 def test_bad_values_name_the_field(make, field):
@@ -109,3 +119,58 @@ def test_cli_rejects_unknown_choices(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["train", "--method", "diayn"])
     assert "invalid choice" in capsys.readouterr().err
+
+
+def _wrong_type(value):
+    """A JSON value of another type than ``value`` (a default of the config tree)."""
+    if isinstance(value, bool):
+        return 1
+    if isinstance(value, (int, float)):
+        return "many"
+    if isinstance(value, str):
+        return 3
+    return "0, 1"  # a string where a list belongs
+
+
+def _leaf_paths(data: dict, prefix: tuple[str, ...] = ()):
+    for key, value in data.items():
+        if isinstance(value, dict):
+            yield from _leaf_paths(value, (*prefix, key))
+        else:
+            yield (*prefix, key), value
+
+
+def test_every_leaf_of_the_wrong_type_is_refused_by_name(tmp_path):
+    defaults = C.to_dict(C.TrainConfig())
+    owners = {path: cls for path, _, cls in _owned_leaves(C.TrainConfig)}
+    paths = list(_leaf_paths(defaults))
+    assert len(paths) == len(owners) > 40
+    for path, value in paths:
+        data = json.loads(json.dumps(defaults))
+        node = data
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = _wrong_type(value)
+        with pytest.raises(ValueError, match=rf"^{owners[path]}\.{path[-1]}: ") as err:
+            C.from_dict(C.TrainConfig, data)
+        assert repr(node[path[-1]]) in str(err.value)
+    # a float field takes an integer, as JSON writes whole numbers
+    assert C.from_dict(C.TrainConfig, {"env": {"control": {"kp": 150}}}).env.control.kp == 150
+    listed = tmp_path / "list.json"
+    listed.write_text("[1, 2]")
+    with pytest.raises(ValueError, match=r"list\.json: must be a JSON object of TrainConfig fields"):
+        C.load(C.TrainConfig, listed)
+    typed = tmp_path / "typed.json"
+    typed.write_text(json.dumps({"env": {"num_envs": "many"}}))
+    with pytest.raises(ValueError, match=r"typed\.json: EnvConfig\.num_envs: must be an integer, got 'many'"):
+        C.load(C.TrainConfig, typed)
+
+
+def _owned_leaves(cls, prefix: tuple[str, ...] = ()):
+    """(path, field, name of the dataclass that owns the leaf) for every leaf of ``cls``."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            yield from _owned_leaves(hints[f.name], (*prefix, f.name))
+        else:
+            yield (*prefix, f.name), f, cls.__name__
