@@ -71,7 +71,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     assert ckpt.read_bytes() == before
 
 
-def test_a_device_this_machine_lacks_is_a_clear_error_before_any_work(tmp_path, capsys):
+def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tmp_path, capsys):
     from csd.env import check_device
 
     assert check_device("cpu") == "cpu"
@@ -84,7 +84,8 @@ def test_a_device_this_machine_lacks_is_a_clear_error_before_any_work(tmp_path, 
     assert f"TrainConfig.device: '{beyond}'" in capsys.readouterr().err
     assert not run_dir.exists()
     for argv, flag in ((["--device", beyond], "--device"), (["--device", "cpu", "--steps", "0"], "--steps"),
-                       (["--device", "cpu", "--num-envs", "2", "0"], "--num-envs")):
+                       (["--device", "cpu", "--num-envs", "2", "0"], "--num-envs"),
+                       (["--device", "cpu", "--out", str(tmp_path)], "--out")):
         assert main(["profile", "--num-envs", "2", "--steps", "1", *argv]) == 2
         assert capsys.readouterr().err.startswith(f"csd: error: {flag}:")
     assert main(["scene", "info", "--device", "gpu"]) == 2

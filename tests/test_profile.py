@@ -15,7 +15,7 @@ STAGES = {"actions", "pd", "solver", "contacts", "state", "rewards", "terminatio
 
 
 def test_profile_json_on_cpu(tmp_path, capsys):
-    out = tmp_path / "profile.json"
+    out = tmp_path / "reports" / "profile.json"  # a folder that does not exist yet
     assert main(["profile", "--device", "cpu", "--num-envs", "2", "--steps", "3", "--format", "json", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
     assert json.loads(capsys.readouterr().out) == report

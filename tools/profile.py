@@ -38,6 +38,7 @@ import contextlib
 import gc
 import io
 import json
+import os
 import sys
 import time
 from collections import defaultdict
@@ -453,6 +454,14 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
     for flag, value in (("--steps", steps), ("--iterations", iterations), *(("--num-envs", n) for n in num_envs)):
         if value <= 0:
             raise ValueError(f"{flag}: must be > 0, got {value}")
+    if out:
+        folder = Path(out).resolve().parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ValueError(f"--out: cannot create the folder of {out}: {e.strerror}") from e
+        if not os.access(folder, os.W_OK) or Path(out).is_dir():
+            raise ValueError(f"--out: cannot write {out}")
     train_cfg = cfg if isinstance(cfg, TrainConfig) else None
     if method is not None:
         train_cfg = train_cfg or TrainConfig(env=cfg or EnvConfig())

@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     wp.config.log_level = wp.LOG_WARNING
     try:
         args.func(args)
-    except (ValueError, FileNotFoundError, FloatingPointError) as e:
+    except (ValueError, OSError, FloatingPointError) as e:  # OSError: a file that cannot be read or written
         print(f"csd: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
