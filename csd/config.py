@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -382,6 +383,19 @@ def load(cls: type, path: str | Path) -> Any:
         return from_dict(cls, data, where=str(p))
     except ValueError as e:
         raise ValueError(e.args[0] if str(e).startswith(str(p)) else f"{p}: {e}") from e
+
+
+def writable_folder(folder: str | Path, name: str) -> Path:
+    """``folder``, created if missing, once it is known to be writable; else a ValueError naming ``name``
+    (the flag or field it came from). Called before a command's work, so no result is lost to its output."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"{name}: cannot create {folder}: {e.strerror or e}") from e
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"{name}: {folder} is not writable")
+    return folder
 
 
 def _leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:

@@ -141,6 +141,21 @@ def test_compare(checkpoint, tmp_path):
 def test_missing_checkpoint(tmp_path, capsys):
     assert main(["eval", "speed", "--checkpoint", str(tmp_path / "nope.pt"), "--device", "cpu"]) == 2
     assert "checkpoint not found" in capsys.readouterr().err
+    assert not (tmp_path / "eval").exists()  # no output folder left behind
+
+
+def test_an_output_folder_that_cannot_be_written_fails_before_the_rollouts(checkpoint, tmp_path, capsys, monkeypatch):
+    import train.evaluate as E
+
+    rolled = []
+    monkeypatch.setattr(E, "open_run", lambda *a, **k: rolled.append(a))
+    taken = tmp_path / "taken"
+    taken.write_text("a file where the folder should go")
+    for command in ("speed", "coverage", "goal"):
+        assert main(["eval", command, "--checkpoint", str(checkpoint), "--device", "cpu", "--out", str(taken)]) == 2
+        assert f"--out: cannot create {taken}" in capsys.readouterr().err
+    assert rolled == []
+    assert taken.read_text() == "a file where the folder should go"
 
 
 def test_not_a_checkpoint(tmp_path, capsys):

@@ -38,7 +38,6 @@ import contextlib
 import gc
 import io
 import json
-import os
 import sys
 import time
 from collections import defaultdict
@@ -50,7 +49,7 @@ import torch
 import warp as wp
 from tqdm import tqdm
 
-from csd.config import METHODS, EnvConfig, TrainConfig
+from csd.config import METHODS, EnvConfig, TrainConfig, writable_folder
 
 
 def _sync(device: str) -> None:
@@ -455,13 +454,9 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
         if value <= 0:
             raise ValueError(f"{flag}: must be > 0, got {value}")
     if out:
-        folder = Path(out).resolve().parent
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ValueError(f"--out: cannot create the folder of {out}: {e.strerror}") from e
-        if not os.access(folder, os.W_OK) or Path(out).is_dir():
-            raise ValueError(f"--out: cannot write {out}")
+        if Path(out).is_dir():
+            raise ValueError(f"--out: {out} is a folder; give a file name")
+        writable_folder(Path(out).resolve().parent, "--out")
     train_cfg = cfg if isinstance(cfg, TrainConfig) else None
     if method is not None:
         train_cfg = train_cfg or TrainConfig(env=cfg or EnvConfig())

@@ -40,7 +40,7 @@ from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
 from csd import metrics
-from csd.config import TrainConfig, from_dict, load
+from csd.config import TrainConfig, from_dict, load, writable_folder
 from csd.encoder import SkillEncoder
 from csd.goal import GoalController
 from csd.skills import sample_skills
@@ -814,8 +814,18 @@ def open_run(checkpoint: str, device: str, num_envs: int | None, count: int, ste
     return load_run(checkpoint, device, num_envs, steps)
 
 
-def _out(args: argparse.Namespace) -> Path:
-    return Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / "eval"
+def _out(args: argparse.Namespace, default: Path | None = None) -> Path:
+    """The command's output folder (``--out``, else ``default``, else ``<run>/eval``), made and checked
+    before the command's rollouts, so none is lost to a folder that cannot be written; the device and
+    the checkpoint are checked first, so a wrong one leaves no folder behind."""
+    if getattr(args, "device", None):
+        resolve_device(args.device)
+    for checkpoint in [args.checkpoint] if getattr(args, "checkpoint", None) else getattr(args, "checkpoints", []):
+        if not Path(checkpoint).is_file():
+            raise FileNotFoundError(f"checkpoint not found: {checkpoint}")
+    if args.out:
+        return writable_folder(args.out, "--out")
+    return writable_folder(default or Path(args.checkpoint).resolve().parent / "eval", "the output folder (--out)")
 
 
 @contextlib.contextmanager
@@ -830,23 +840,26 @@ def _recording(path: str | None, run: LoadedRun):
 
 
 def _speed(args: argparse.Namespace) -> None:
+    out = _out(args)
     run = open_run(args.checkpoint, args.device, args.num_envs, args.trajectories, args.steps)
     with _recording(args.record, run) as rec:
-        r = evaluate_speed(run, _out(args), args.trajectories, args.steps, args.bins, seed=args.seed, recorder=rec)
+        r = evaluate_speed(run, out, args.trajectories, args.steps, args.bins, seed=args.seed, recorder=rec)
     print(f"speed: mean {r['mean']:.3f} m/s, std {r['std']:.3f}, below {r['slow_threshold']} m/s: "
-          f"{r['fraction_below']:.1%} ({r['trajectories']} trajectories) → {_out(args)}")
+          f"{r['fraction_below']:.1%} ({r['trajectories']} trajectories) → {out}")
 
 
 def _coverage(args: argparse.Namespace) -> None:
+    out = _out(args)
     run = open_run(args.checkpoint, args.device, args.num_envs, args.directions * args.magnitudes, args.steps)
     with _recording(args.record, run) as rec:
-        r = evaluate_coverage(run, _out(args), args.directions, args.magnitudes, args.steps, args.cell, rec)
+        r = evaluate_coverage(run, out, args.directions, args.magnitudes, args.steps, args.cell, rec)
     print(f"coverage: {r['occupied_cells']} cells, distance mean {r['distance_mean']:.2f} m, "
-          f"max {r['distance_max']:.2f} m → {_out(args)}")
+          f"max {r['distance_max']:.2f} m → {out}")
 
 
 def _goal(args: argparse.Namespace) -> None:
     loaded = read_checkpoint(args.checkpoint)
+    out = _out(args)
     cfg, kind = run_config(loaded, args.checkpoint), env_kind(loaded)
     goals = goal_sets(cfg.skill.skill_dim, kind == ANYMAL, args.checkpoint, args.goals, args.sequence,
                       args.random_goals, args.sequence_length, args.ring, args.goal_distance, args.goal_extent, args.seed)
@@ -856,21 +869,21 @@ def _goal(args: argparse.Namespace) -> None:
         steps_per_goal = max(1, args.steps // goals.shape[1])
     run = open_run(args.checkpoint, args.device, args.num_envs, goals.shape[0], steps_per_goal * goals.shape[1])
     with _recording(args.record, run) as rec:
-        r = evaluate_goal(run, _out(args), goals, steps_per_goal * run.dt, args.switch, args.open_loop,
+        r = evaluate_goal(run, out, goals, steps_per_goal * run.dt, args.switch, args.open_loop,
                           args.reach_radius, args.heading_tolerance, rec)
     s = r["summary"]
     err = "-" if s["final_error_mean"] is None else f"{s['final_error_mean']:.3f} m"
     print(f"goal: success {s['success_rate']:.1%}, final error {err}, overshoots {s['overshoots_mean']:.2f}, "
-          f"falls {s['fall_fraction']:.1%} → {_out(args)}")
+          f"falls {s['fall_fraction']:.1%} → {out}")
 
 
 def _compare(args: argparse.Namespace) -> None:
-    out = Path(args.out) if args.out else Path("eval-compare")
+    out = _out(args, Path("eval-compare"))
     compare(args.checkpoints, args.labels, out, args.device, args.num_envs, args.steps, args.trajectories)
 
 
 def _curves(args: argparse.Namespace) -> None:
-    out = Path(args.out) if args.out else Path("eval-curves")
+    out = _out(args, Path("eval-curves"))
     curves = training_curves(args.runs, args.labels, out)
     for label, c in curves.items():
         print(f"{label}: {len(c['env_steps'])} iterations, {c['env_steps'][-1]:.3g} env steps, final distance mean "
@@ -879,8 +892,8 @@ def _curves(args: argparse.Namespace) -> None:
 
 
 def _export(args: argparse.Namespace) -> None:
+    out = _out(args, Path(args.checkpoint).resolve().parent / "export")
     run = load_run(args.checkpoint, args.device, 1)
-    out = Path(args.out) if args.out else Path(args.checkpoint).resolve().parent / "export"
     info = export_run(run, out)
     worst = max(info["onnx_max_abs_error"].values())
     print(f"exported policy, encoder and goal policy to {out} (ONNX vs torch max |Δ| {worst:.2e})")
