@@ -859,7 +859,6 @@ def _coverage(args: argparse.Namespace) -> None:
 
 def _goal(args: argparse.Namespace) -> None:
     loaded = read_checkpoint(args.checkpoint)
-    out = _out(args)
     cfg, kind = run_config(loaded, args.checkpoint), env_kind(loaded)
     goals = goal_sets(cfg.skill.skill_dim, kind == ANYMAL, args.checkpoint, args.goals, args.sequence,
                       args.random_goals, args.sequence_length, args.ring, args.goal_distance, args.goal_extent, args.seed)
@@ -867,6 +866,7 @@ def _goal(args: argparse.Namespace) -> None:
     steps_per_goal = max(1, round(args.goal_time / dt)) if args.goal_time else cfg.env.episode_length
     if args.steps:
         steps_per_goal = max(1, args.steps // goals.shape[1])
+    out = _out(args)
     run = open_run(args.checkpoint, args.device, args.num_envs, goals.shape[0], steps_per_goal * goals.shape[1])
     with _recording(args.record, run) as rec:
         r = evaluate_goal(run, out, goals, steps_per_goal * run.dt, args.switch, args.open_loop,
