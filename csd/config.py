@@ -3,7 +3,8 @@
 Every leaf field becomes one kebab-case flag named after the field alone (``num_envs`` →
 ``--num-envs``), so leaf names are unique across the whole tree; :func:`add_arguments` refuses a
 collision. The ``help`` metadata of a field is its ``--help`` text. Each dataclass validates itself in
-``__post_init__`` and names the offending field in its error.
+``__post_init__`` (every field's type and choices against its annotation, then the ranges) and names
+the offending field in its error; a config file's errors also name the file.
 
 Physical quantities are SI (m, s, rad, N·m) unless a name says otherwise.
 """
