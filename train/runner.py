@@ -23,7 +23,7 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
-from csd.config import EnvConfig, TrainConfig, to_dict
+from csd.config import EnvConfig, TrainConfig, to_dict, writable_folder
 from csd.ppo import SkillPPO, rsl_rl_cfg
 from csd.skills import SkillSampler
 from csd.timing import StageTimer, untimed
@@ -405,7 +405,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
         if resume is not None:
             runner.load(resume)
         if runner.run_dir is not None:
-            run_dir.mkdir(parents=True, exist_ok=True)
+            writable_folder(run_dir, "TrainConfig.run_dir")
             (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
             (run_dir / "git.json").write_text(json.dumps(git_revision(), indent=2) + "\n")
         remaining = cfg.iterations - runner.current_learning_iteration
