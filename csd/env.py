@@ -49,8 +49,8 @@ def check_device(device: str, name: str = "device") -> str:
         if count == 0:
             raise ValueError(f"{name}: {device!r} asked for, but this torch ({torch.__version__}) sees no CUDA device")
         if dev.index is not None and dev.index >= count:
-            raise ValueError(f"{name}: {device!r} asked for, but this machine has {count} CUDA device(s), "
-                             f"cuda:0 to cuda:{count - 1}")
+            have = "one CUDA device, cuda:0" if count == 1 else f"{count} CUDA devices, cuda:0 to cuda:{count - 1}"
+            raise ValueError(f"{name}: {device!r} asked for, but this machine has {have}")
     return device
 
 
