@@ -383,7 +383,9 @@ def load(cls: type, path: str | Path) -> Any:
     try:
         return from_dict(cls, data, where=str(p))
     except ValueError as e:
-        raise ValueError(e.args[0] if str(e).startswith(str(p)) else f"{p}: {e}") from e
+        if str(e).startswith(str(p)):  # unknown keys are reported under the file's name already
+            raise
+        raise ValueError(f"{p}: {e}") from e
 
 
 def writable_folder(folder: str | Path, name: str) -> Path:
