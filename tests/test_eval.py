@@ -180,6 +180,9 @@ def test_goal_file_with_wrong_columns(checkpoint, tmp_path, capsys):
     assert main(["eval", "goal", "--checkpoint", str(checkpoint), "--device", "cpu", "--goals", str(goals)]) == 2
     err = capsys.readouterr().err
     assert str(goals) in err and "px,py" in err
+    goals.write_text("x,y\n1,2\n3,nan\n")
+    assert main(["eval", "goal", "--checkpoint", str(checkpoint), "--device", "cpu", "--goals", str(goals)]) == 2
+    assert f"goal file {goals}, line 3: goals must be finite, got 3,nan" in capsys.readouterr().err
 
 
 def test_goal_file_with_yaw_needs_3d_skills(checkpoint, tmp_path, capsys):

@@ -490,9 +490,12 @@ def read_goals(path: str | Path) -> np.ndarray:
             if len(row) != len(header):
                 raise ValueError(f"goal file {path}, line {line}: {len(row)} values for the {len(header)} columns {header}")
             try:
-                rows.append([float(c) for c in row])
+                values = [float(c) for c in row]
             except ValueError as e:
                 raise ValueError(f"goal file {path}, line {line}: {e}") from e
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError(f"goal file {path}, line {line}: goals must be finite, got {','.join(row)}")
+            rows.append(values)
     if not rows:
         raise ValueError(f"goal file {path} has no goals")
     return np.asarray(rows, dtype=np.float32)
