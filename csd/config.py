@@ -362,10 +362,8 @@ def from_dict(cls: type, data: dict, where: str = "") -> Any:
         value, hint = data[f.name], hints[f.name]
         if dataclasses.is_dataclass(hint):
             kwargs[f.name] = from_dict(hint, value, f"{where or cls.__name__}.{f.name}")
-        elif get_origin(hint) is tuple:
-            if not isinstance(value, list | tuple):
-                raise ValueError(f"{cls.__name__}.{f.name}: must be {_expected(hint)}, got {value!r}")
-            kwargs[f.name] = tuple(value)
+        elif get_origin(hint) is tuple and isinstance(value, list):
+            kwargs[f.name] = tuple(value)  # anything else is left to _check_fields to refuse
         else:
             kwargs[f.name] = value
     return cls(**kwargs)
@@ -373,9 +371,7 @@ def from_dict(cls: type, data: dict, where: str = "") -> Any:
 
 def load(cls: type, path: str | Path) -> Any:
     """Read a JSON config file (the ``config.json`` a run writes is one)."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"config file not found: {p}")
+    p = existing_file(path, "config file")
     try:
         data = json.loads(p.read_text())
     except json.JSONDecodeError as e:
@@ -386,6 +382,14 @@ def load(cls: type, path: str | Path) -> Any:
         if str(e).startswith(str(p)):  # unknown keys are reported under the file's name already
             raise
         raise ValueError(f"{p}: {e}") from e
+
+
+def existing_file(path: str | Path, what: str) -> Path:
+    """``path`` if it is a file, else a FileNotFoundError that says what was looked for and where."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} not found: {path}")
+    return path
 
 
 def writable_folder(folder: str | Path, name: str) -> Path:

@@ -24,7 +24,7 @@ import numpy as np
 import warp as wp
 
 import newton
-from csd.config import SceneConfig
+from csd.config import SceneConfig, existing_file
 from robots import Robot, get_robot
 
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
@@ -100,8 +100,7 @@ def default_scene_usd(robot: str) -> Path:
 def _open_stage(path: Path):
     from pxr import Usd, UsdGeom, UsdPhysics, UsdShade
 
-    if not path.is_file():
-        raise FileNotFoundError(f"scene USD not found: {path}")
+    existing_file(path, "scene USD")
     try:
         stage = Usd.Stage.Open(str(path))
     except Exception as e:  # pxr raises Tf.ErrorException, a plain Exception subclass

@@ -40,7 +40,7 @@ from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
 from csd import metrics
-from csd.config import TrainConfig, from_dict, load, writable_folder
+from csd.config import TrainConfig, existing_file, from_dict, load, writable_folder
 from csd.encoder import SkillEncoder
 from csd.goal import GoalController
 from csd.skills import sample_skills
@@ -125,9 +125,7 @@ def resolve_device(device: str) -> str:
 
 def read_checkpoint(path: str | Path) -> dict:
     """The raw checkpoint dictionary, checked to be a csd checkpoint with a run config."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
+    path = existing_file(path, "checkpoint")
     try:
         loaded = torch.load(path, weights_only=False, map_location="cpu")
     except Exception as e:
@@ -475,9 +473,7 @@ def evaluate_coverage(run: LoadedRun, out: Path, directions: int = 16, magnitude
 
 def read_goals(path: str | Path) -> np.ndarray:
     """Goals (rows, 2 | 3) from a CSV file with the header ``x,y`` or ``x,y,yaw`` ([m], [m], [rad])."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"goal file not found: {path}")
+    path = existing_file(path, "goal file")
     with path.open(newline="") as f:
         reader = csv.reader(f)
         header = [h.strip() for h in next(reader, [])]
@@ -824,8 +820,7 @@ def _out(args: argparse.Namespace, default: Path | None = None) -> Path:
     if getattr(args, "device", None):
         resolve_device(args.device)
     for checkpoint in [args.checkpoint] if getattr(args, "checkpoint", None) else getattr(args, "checkpoints", []):
-        if not Path(checkpoint).is_file():
-            raise FileNotFoundError(f"checkpoint not found: {checkpoint}")
+        existing_file(checkpoint, "checkpoint")
     if args.out:
         return writable_folder(args.out, "--out")
     return writable_folder(default or Path(args.checkpoint).resolve().parent / "eval", "the output folder (--out)")

@@ -23,7 +23,7 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
-from csd.config import EnvConfig, TrainConfig, to_dict, writable_folder
+from csd.config import EnvConfig, TrainConfig, existing_file, to_dict, writable_folder
 from csd.ppo import SkillPPO, rsl_rl_cfg
 from csd.skills import SkillSampler
 from csd.timing import StageTimer, untimed
@@ -328,9 +328,7 @@ class SkillRunner(OnPolicyRunner):
         ``encoder`` (φ and λ) and ``rng_env`` (random streams and the env's state, for an exact
         continuation; single process only); ``None`` loads everything.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"checkpoint not found: {path}")
+        path = existing_file(path, "checkpoint")
         loaded = torch.load(path, weights_only=False, map_location=map_location or self.device)
         if not isinstance(loaded, dict) or "csd" not in loaded:
             raise ValueError(f"{path} is not a csd checkpoint (it has no 'csd' signature)")
