@@ -392,10 +392,20 @@ def existing_file(path: str | Path, what: str) -> Path:
     return path
 
 
-def writable_folder(folder: str | Path, name: str) -> Path:
+def writable_folder(folder: str | Path, name: str, create: bool = True) -> Path:
     """``folder``, created if missing, once it is known to be writable; else a ValueError naming ``name``
-    (the flag or field it came from). Called before a command's work, so no result is lost to its output."""
+    (the flag or field it came from). Called before a command's work, so no result is lost to its output.
+    ``create=False`` checks the same without creating anything (for a check made before a step that may
+    still fail, so no empty folder is left behind)."""
     folder = Path(folder)
+    if not create:
+        probe = folder
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        if probe.is_dir() and os.access(probe, os.W_OK | os.X_OK):
+            return folder
+        reason = "not a folder" if probe.exists() and not probe.is_dir() else "not writable"
+        raise ValueError(f"{name}: cannot create {folder}: {probe} is {reason}")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:

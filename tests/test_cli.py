@@ -71,7 +71,8 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     assert ckpt.read_bytes() == before
 
 
-def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tmp_path, capsys):
+def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tmp_path, capsys, monkeypatch):
+    import csd.env
     from csd.env import check_device
 
     assert check_device("cpu") == "cpu"
@@ -83,6 +84,12 @@ def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tm
     assert main(["train", "--device", beyond, "--iterations", "1", "--run-dir", str(run_dir)]) == 2
     assert f"TrainConfig.device: '{beyond}'" in capsys.readouterr().err
     assert not run_dir.exists()
+    taken = tmp_path / "taken"
+    taken.write_text("kept")
+    monkeypatch.setattr(csd.env, "make_env", lambda *a: pytest.fail("the env was built before the run directory was checked"))
+    assert main(["train", "--device", "cpu", "--iterations", "1", "--run-dir", str(taken / "run")]) == 2
+    assert f"TrainConfig.run_dir: cannot create {taken / 'run'}: {taken} is not a folder" in capsys.readouterr().err
+    assert taken.read_text() == "kept"
     for argv, flag in ((["--device", beyond], "--device"), (["--device", "cpu", "--steps", "0"], "--steps"),
                        (["--device", "cpu", "--num-envs", "2", "0"], "--num-envs"),
                        (["--device", "cpu", "--out", str(tmp_path)], "--out")):

@@ -391,6 +391,8 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
     run_dir = _run_dir(cfg, resume)
     if resume is None and rank == 0 and any(run_dir.glob("model_*.pt")):
         raise ValueError(f"run directory {run_dir} already holds checkpoints; resume from one or choose another run_dir")
+    if rank == 0:
+        writable_folder(run_dir, "TrainConfig.run_dir", create=False)
     torch.manual_seed(seed)
     if env is None:
         from csd.env import make_env
