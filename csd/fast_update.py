@@ -121,6 +121,8 @@ class MiniBatchStep:
         self.graph = graph
         # Per (mini-batch size, width): the captured graph and its static input (b, F).
         self._graphs: dict[tuple[int, int], tuple[torch.cuda.CUDAGraph, torch.Tensor]] = {}
+        # Every warm-up and capture of this step runs on this one stream (made at the first capture).
+        self._stream: torch.cuda.Stream | None = None
 
     def __call__(self, data: torch.Tensor, index: torch.Tensor) -> None:
         """One step on ``data[index]``: ``data`` float (B, F), ``index`` int64 (b,) on the same device."""
@@ -151,14 +153,19 @@ class MiniBatchStep:
         """Warm up, capture and restore; ``None`` (and eager steps from then on, with a warning) if the
         step cannot be captured, so a model that breaks a graph rule still trains, only slower.
 
-        The warm-up and the capture share one side stream: autograd runs a parameter's gradient
-        accumulation on the stream its accumulator was created on, and an accumulator made on the warm-up
-        stream but fed from another capture stream is a cross-stream dependency in the graph.
+        All warm-ups and captures of this step share one side stream: autograd runs a parameter's
+        gradient accumulation on the stream its accumulator was created on, and an accumulator outlives
+        the step while any tensor of its forward does (rsl-rl's actor keeps its last distribution, whose
+        mean carries the forward graph). So an accumulator made while capturing one mini-batch size and
+        fed while warming up the next on a new stream is a cross-stream dependency (on a GPU, torch
+        warns "The AccumulateGrad node's stream does not match ...").
         """
         restore = self._save_state()
         device = static.device
         caller = torch.cuda.current_stream(device)
-        side = torch.cuda.Stream(device=device)
+        if self._stream is None:
+            self._stream = torch.cuda.Stream(device=device)
+        side = self._stream
         try:
             side.wait_stream(caller)
             with torch.cuda.stream(side):

@@ -38,6 +38,7 @@ from typing import TypeVar
 import torch
 from rsl_rl.algorithms import PPO
 from rsl_rl.models import MLPModel
+from rsl_rl.modules import GaussianDistribution
 from rsl_rl.storage import RolloutStorage
 from rsl_rl.utils import reduce_gradients_in_buckets
 from torch import nn
@@ -51,6 +52,22 @@ from csd.timing import StageTimer, untimed
 _GROUPS = ("policy", "critic", "state", "skill")
 _ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error")
 _T = TypeVar("_T")
+
+
+class SyncFreeGaussian(GaussianDistribution):
+    """rsl-rl's Gaussian action distribution (same parameters, state dict and export), sampled as
+    μ + σ·ε with ε ~ N(0, 1) on the device.
+
+    rsl-rl samples with ``torch.normal(μ, σ)``, and torch checks a tensor σ ≥ 0 there with a
+    device→host read on every call: one host sync per env step in the rollout loop, which stalls the
+    host until the GPU has finished the previous step instead of letting it queue the next one. σ is
+    clamped to at least 1e-6 by ``update``, so that check can never fail here.
+    """
+
+    def sample(self) -> torch.Tensor:
+        dist = self._distribution
+        with torch.no_grad():
+            return torch.addcmul(dist.loc, dist.scale, torch.randn_like(dist.loc))
 
 
 @contextmanager
@@ -502,7 +519,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int) -> dict:
     Keys: ``num_steps_per_env``, ``save_interval``, ``obs_groups`` (actor ← policy, critic ← critic),
     ``check_for_nan``, ``algorithm`` (``class_name`` = this module's :class:`SkillPPO`, the PPO table of
     :class:`csd.config.PPOConfig`, its learning-path switches and ``skill_cfg``), ``actor`` and ``critic`` (rsl-rl ``MLPModel``,
-    ELU, the Gaussian action distribution on the actor).
+    ELU, the Gaussian action distribution on the actor, sampled without a host sync: :class:`SyncFreeGaussian`).
     """
     p = cfg.ppo
     return {
@@ -536,7 +553,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int) -> dict:
             "activation": "elu",
             "obs_normalization": p.obs_normalization,
             "distribution_cfg": {
-                "class_name": "rsl_rl.modules:GaussianDistribution",
+                "class_name": "csd.ppo:SyncFreeGaussian",
                 "init_std": p.init_noise_std,
                 "std_type": "scalar",
             },

@@ -129,13 +129,15 @@ def _weights(runner: SkillRunner) -> dict[str, torch.Tensor]:
     return out
 
 
-def _assert_same_training(a, b, wa, wb, atol: float) -> None:
-    """Same losses, weights and (where both were recorded) learning rates and λ per step."""
+def _assert_same_training(a, b, wa, wb, atol: float, later_loss_atol: float | None = None) -> None:
+    """Same losses, weights and (where both were recorded) learning rates and λ per step; the losses of
+    the updates after the first to ``later_loss_atol`` where given."""
     (losses_a, lrs_a, lams_a), (losses_b, lrs_b, lams_b) = a, b
-    for la, lb in zip(losses_a, losses_b, strict=True):
+    for it, (la, lb) in enumerate(zip(losses_a, losses_b, strict=True)):
         assert la.keys() == lb.keys()
+        tol = atol if it == 0 or later_loss_atol is None else later_loss_atol
         for key in la:
-            assert math.isclose(la[key], lb[key], rel_tol=1e-4, abs_tol=atol), (key, la[key], lb[key])
+            assert math.isclose(la[key], lb[key], rel_tol=1e-4, abs_tol=tol), (it, key, la[key], lb[key])
     if lrs_a and lrs_b:
         torch.testing.assert_close(torch.tensor(lrs_a), torch.tensor(lrs_b), rtol=1e-6, atol=0.0)
         torch.testing.assert_close(torch.tensor(lams_a), torch.tensor(lams_b), rtol=1e-5, atol=0.0)
@@ -259,7 +261,12 @@ def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedu
     # The encoder update on its own stream runs the same kernels on the same inputs as after the PPO update.
     _assert_same_training(runs["serial"], runs["graphed"], weights["serial"], weights["graphed"], atol=1e-6)
     _assert_same_training(runs["eager"], runs["graphed"], weights["eager"], weights["graphed"], atol=1e-6)
-    _assert_same_training(runs["stock"], runs["graphed"], weights["stock"], weights["graphed"], atol=1e-5)
+    # Against the stock path the CUDA kernels differ (rsl-rl's foreach Adam and the plain encoder loop's
+    # shapes against fused Adam), so rounding differs from the first step on. The first update agrees as on
+    # the CPU. In the second, the LSD and METRA encoder losses, means of ±z·Δφ terms (|z| up to 50) that
+    # cancel to about 1, came 8.5e-5 and 4.9e-4 apart (H100, 2026-12-15), so they are held to 2e-3 there.
+    _assert_same_training(runs["stock"], runs["graphed"], weights["stock"], weights["graphed"], atol=1e-5,
+                          later_loss_atol=2e-3)
     graphed = runners["graphed"].alg
     for name in ("eager", "stock"):
         alg = runners[name].alg

@@ -185,6 +185,29 @@ def test_process_env_step_adds_the_intrinsic_reward_and_keeps_the_successor(tmp_
     torch.testing.assert_close(alg.storage.observations["state"][0], state)
 
 
+def test_actions_are_drawn_from_the_policy_gaussian_without_torch_normal(tmp_path, monkeypatch):
+    """torch.normal(μ, σ) reads σ ≥ 0 back to the host on every call (a sync per env step on a GPU)."""
+    from csd.ppo import SyncFreeGaussian
+
+    torch.manual_seed(0)
+    cfg = dataclasses.replace(_cfg(tmp_path), ppo=dataclasses.replace(_cfg(tmp_path).ppo, init_noise_std=0.7))
+    env = PointMassEnv(4096, episode_length=EPISODE)
+    env.set_skill_sampler(SkillSampler(2, 50.0, 0, "cpu"))
+    alg = SkillRunner(env, cfg, None, "cpu").alg
+    assert type(alg.actor.distribution) is SyncFreeGaussian
+    monkeypatch.setattr(torch, "normal", lambda *a, **k: pytest.fail("sampled with torch.normal"))
+    with torch.inference_mode():
+        obs = env.get_observations()
+        mean = alg.actor(obs)  # the deterministic output: μ
+        draws = torch.stack([alg.act(obs) for _ in range(8)])
+    z = (draws - mean) / 0.7
+    n = z.numel()
+    # N(0, 1) after standardising: mean within 5 standard errors, variance within 5 of its standard errors.
+    assert abs(float(z.mean())) < 5 / n**0.5
+    assert abs(float(z.var()) - 1.0) < 5 * (2 / n) ** 0.5
+    assert float(z.std(dim=(0, 1)).min()) > 0.9  # every action dimension is noisy
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
