@@ -22,3 +22,34 @@ def repo_root() -> Path:
 def shared_dir() -> Path:
     """Reference data (only the URDF comparison reads it): $CSD_TEST_SHARED, default <repo>/../shared."""
     return Path(os.environ.get("CSD_TEST_SHARED", REPO.parent / "shared"))
+
+
+@pytest.fixture
+def rollout_step():
+    """``make(device)`` → ``(step, obs, stats)``: the runner's rollout step on a 64-world ANYmal env with
+    8-step episodes (act → env.step → process_env_step → episode statistics, as ``SkillRunner.learn``
+    runs it), its first observation and the episode statistics it adds to."""
+
+    def make(device: str):
+        from csd.config import EnvConfig, TrainConfig
+        from csd.env import make_env
+        from csd.skills import SkillSampler
+        from train.runner import SkillRunner, _EpisodeStats
+
+        cfg = TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device=device)
+        env = make_env(cfg, device)
+        sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
+        env.set_skill_sampler(sampler)
+        runner = SkillRunner(env, cfg, None, device, sampler)
+        stats = _EpisodeStats()
+
+        def step(obs):
+            actions = runner.alg.act(obs)
+            obs, rewards, dones, extras = env.step(actions)
+            runner.alg.process_env_step(obs, rewards, dones, extras)
+            stats.add(extras["log"], dones)
+            return obs
+
+        return step, env.get_observations(), stats
+
+    return make

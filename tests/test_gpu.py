@@ -86,28 +86,10 @@ def test_cuda_graph_matches_cpu_steps():
     torch.testing.assert_close(out["cuda:0"], out["cpu"], atol=2e-3, rtol=1e-3, msg=lambda m: m + "\n" + "\n".join(report))
 
 
-def test_the_collection_step_makes_no_host_sync():
-    """act → env.step → process_env_step → episode stats, as the runner's rollout loop runs them, with
-    torch's sync debugging set to raise on any synchronising call (a `.item()`, a device→host copy)."""
-    from csd.config import TrainConfig
-    from csd.env import make_env
-    from csd.skills import SkillSampler
-    from train.runner import SkillRunner, _EpisodeStats
-
-    cfg = TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device="cuda:0")
-    env = make_env(cfg, "cuda:0")
-    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
-    env.set_skill_sampler(sampler)
-    runner = SkillRunner(env, cfg, None, "cuda:0", sampler)
-    obs, stats = env.get_observations(), _EpisodeStats()
-
-    def step(obs):
-        actions = runner.alg.act(obs)
-        obs, rewards, dones, extras = env.step(actions)
-        runner.alg.process_env_step(obs, rewards, dones, extras)
-        stats.add(extras["log"], dones)
-        return obs
-
+def test_the_collection_step_makes_no_host_sync(rollout_step):
+    """The rollout step with torch's sync debugging set to raise on any synchronising call (a `.item()`,
+    a device→host copy; the CPU twin in test_runner.py catches scalar reads only)."""
+    step, obs, stats = rollout_step("cuda:0")
     with torch.inference_mode():
         for _ in range(3):  # lazily built state (normaliser buffers, the first storage slot) outside the check
             obs = step(obs)
