@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
 
+import torch
+
 from kernels.rewards import TERMS
 
 Method = Literal["ours", "lsd", "metra"]
@@ -413,6 +415,26 @@ def writable_folder(folder: str | Path, name: str, create: bool = True) -> Path:
     if not os.access(folder, os.W_OK | os.X_OK):
         raise ValueError(f"{name}: {folder} is not writable")
     return folder
+
+
+def check_device(device: str, name: str = "device") -> str:
+    """``device`` if it is the CPU or a CUDA device that torch sees here, else a ValueError that names
+    ``name`` (the field or flag it came from) and says what this machine has. Checked before any work,
+    so that a wrong flag fails at once, with its name, instead of deep inside Warp or torch."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        dev = None
+    if dev is None or dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"{name}: {device!r} is not a device (cpu, cuda or cuda:N)")
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"{name}: {device!r} asked for, but this torch ({torch.__version__}) sees no CUDA device")
+        if dev.index is not None and dev.index >= count:
+            have = "one CUDA device, cuda:0" if count == 1 else f"{count} CUDA devices, cuda:0 to cuda:{count - 1}"
+            raise ValueError(f"{name}: {device!r} asked for, but this machine has {have}")
+    return device
 
 
 def _leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:

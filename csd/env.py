@@ -25,33 +25,13 @@ import warp as wp
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from csd.config import EnvConfig
+from csd.config import EnvConfig, check_device
 from csd.scene import Scene
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
 
 SkillHook = Callable[[torch.Tensor, torch.Tensor], None]
-
-
-def check_device(device: str, name: str = "device") -> str:
-    """``device`` if it is the CPU or a CUDA device that torch sees here, else a ValueError that names
-    ``name`` (the field or flag it came from) and says what this machine has. Checked before any work,
-    so that a wrong flag fails at once, with its name, instead of deep inside Warp or torch."""
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError):
-        dev = None
-    if dev is None or dev.type not in ("cpu", "cuda"):
-        raise ValueError(f"{name}: {device!r} is not a device (cpu, cuda or cuda:N)")
-    if dev.type == "cuda":
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise ValueError(f"{name}: {device!r} asked for, but this torch ({torch.__version__}) sees no CUDA device")
-        if dev.index is not None and dev.index >= count:
-            have = "one CUDA device, cuda:0" if count == 1 else f"{count} CUDA devices, cuda:0 to cuda:{count - 1}"
-            raise ValueError(f"{name}: {device!r} asked for, but this machine has {have}")
-    return device
 
 
 class AnymalEnv(VecEnv):

@@ -225,7 +225,8 @@ def test_actions_are_drawn_from_the_policy_gaussian_without_torch_normal(tmp_pat
     from csd.ppo import SyncFreeGaussian
 
     torch.manual_seed(0)
-    cfg = dataclasses.replace(_cfg(tmp_path), ppo=dataclasses.replace(_cfg(tmp_path).ppo, init_noise_std=0.7))
+    cfg = _cfg(tmp_path)
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, init_noise_std=0.7))
     env = PointMassEnv(4096, episode_length=EPISODE)
     env.set_skill_sampler(SkillSampler(2, 50.0, 0, "cpu"))
     alg = SkillRunner(env, cfg, None, "cpu").alg

@@ -49,7 +49,7 @@ import torch
 import warp as wp
 from tqdm import tqdm
 
-from csd.config import METHODS, EnvConfig, TrainConfig, writable_folder
+from csd.config import METHODS, EnvConfig, TrainConfig, check_device, writable_folder
 
 
 def _sync(device: str) -> None:
@@ -444,8 +444,6 @@ def run(num_envs: Sequence[int], steps: int, device: str, fmt: str = "table", ou
     and update settings are profiled; ``method`` overrides its objective. ``iterations``: training
     iterations measured (and as many split by stage), after two warm-up iterations.
     """
-    from csd.env import check_device
-
     if method is not None and method not in METHODS:
         raise ValueError(f"--method: unknown method {method!r}; known: {', '.join(METHODS)}")
     # Before any world is built: a bad flag should not cost a scene build to find out.

@@ -19,10 +19,9 @@ def _scene(args: argparse.Namespace) -> None:
         for path in author(robot=args.robot, out=args.out):
             print(f"wrote {path}")
     else:
-        from csd.env import check_device
         from csd.scene import Scene, describe
 
-        check_device(args.device, "--device")
+        C.check_device(args.device, "--device")
         scene = Scene(C.SceneConfig(robot=args.robot, usd=args.usd or ""), world_count=args.worlds, device=args.device)
         print(describe(scene))
 

@@ -40,7 +40,7 @@ from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
 from csd import metrics
-from csd.config import TrainConfig, existing_file, from_dict, load, writable_folder
+from csd.config import TrainConfig, check_device, existing_file, from_dict, load, writable_folder
 from csd.encoder import SkillEncoder
 from csd.goal import GoalController
 from csd.skills import sample_skills
@@ -116,8 +116,6 @@ class LoadedRun:
 
 
 def resolve_device(device: str) -> str:
-    from csd.env import check_device
-
     if device == "auto":
         return "cuda:0" if torch.cuda.is_available() else "cpu"
     return check_device(device, "--device")

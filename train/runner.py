@@ -23,7 +23,7 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
-from csd.config import EnvConfig, TrainConfig, existing_file, to_dict, writable_folder
+from csd.config import EnvConfig, TrainConfig, check_device, existing_file, to_dict, writable_folder
 from csd.ppo import SkillPPO, rsl_rl_cfg
 from csd.skills import SkillSampler
 from csd.timing import StageTimer, untimed
@@ -356,8 +356,6 @@ class SkillRunner(OnPolicyRunner):
 
 
 def _resolve_device(cfg: TrainConfig, local_rank: int) -> tuple[TrainConfig, str]:
-    from csd.env import check_device
-
     if cfg.device != "auto":
         return cfg, check_device(cfg.device, "TrainConfig.device")
     if torch.cuda.is_available():
