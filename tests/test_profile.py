@@ -66,6 +66,10 @@ def test_training_profile_on_cpu(tmp_path, capsys):
     assert 1 <= t["solver_iterations"] <= C.SceneConfig().solver_iterations
     assert t["train_over_raw"] == pytest.approx(t["train_env_steps_per_s"] / p["raw_env_steps_per_s"])
     assert t["ms_per_iteration"] == pytest.approx(1e3 * 2 * 3 / t["train_env_steps_per_s"])
+    # The runner's own phase clock, read over the same unsynchronised iterations: both phases ran, and
+    # together they lie inside the iteration (its progress bar and episode means are outside them).
+    assert t["collection_ms_per_iteration"] > 0 and t["learning_ms_per_iteration"] > 0
+    assert t["collection_ms_per_iteration"] + t["learning_ms_per_iteration"] <= t["ms_per_iteration"]
 
 
 def _hand_built_profiles() -> list:
@@ -82,7 +86,7 @@ def _hand_built_profiles() -> list:
             peak_mem_bytes_per_world=float(rng.uniform(1e4, 1e5)), solver_iterations=float(rng.uniform(1, 10)),
             train=TrainProfile("ours", n == 4096, "fast, graphed" if n == 4096 else "stock", 24, 3, train, 300.0,
                                {"act": 12.0, "ppo_update": 250.0} | ({"physics": 96.0} if n == 4096 else {}), None,
-                               float(rng.uniform(1, 10))),
+                               float(rng.uniform(1, 10)), dict(zip(("collection", "learning"), rng.uniform(1, 100, 2)))),
         ))
     return out
 
@@ -114,6 +118,8 @@ def test_markdown_report_carries_the_json_numbers():
         assert cell["update"] == ("fast, graphed" if p.train.fast_update else "stock")
         assert float(cell["solver its"]) == pytest.approx(p.solver_iterations, abs=5e-3)
         assert float(cell["train solver its"]) == pytest.approx(p.train.solver_iterations, abs=5e-3)
+        assert float(cell["collect ms"]) == pytest.approx(p.train.phases_ms_per_iteration["collection"], abs=5e-3)
+        assert float(cell["learn ms"]) == pytest.approx(p.train.phases_ms_per_iteration["learning"], abs=5e-3)
         if "physics" in p.train.stages_ms_per_iteration:  # 4 ms per step in training against raw stepping's
             assert float(cell["physics/raw"]) == pytest.approx(4.0 / (1e3 * p.num_envs / p.raw_steps_per_s), abs=5e-3)
         else:

@@ -14,7 +14,9 @@ With a skill-discovery method (``--method ours|lsd|metra``) it also profiles tra
 worlds, with a :class:`train.runner.SkillRunner` (``train``):
 
 * the full iteration (collect ``num_steps_per_env`` steps, returns, PPO update, encoder update), as
-  ``SkillRunner.learn`` runs it, after warm-up iterations (graph captures);
+  ``SkillRunner.learn`` runs it, after warm-up iterations (graph captures), and its two phases by the
+  runner's own clock (``collection_ms_per_iteration``, ``learning_ms_per_iteration``): unsynchronised,
+  so what the host's launches hide behind the device's work stays hidden, as in training;
 * per stage: the runner's loop body run stage by stage with a device synchronisation between stages,
   everything as it runs in training: on CUDA the env's physics graph is one ``physics`` stage (launched
   kernel by kernel its solver is about 13 × slower at 4096 worlds, which would swamp the split; the env
@@ -140,6 +142,9 @@ class TrainProfile:
     stages_ms_per_iteration: dict[str, float]
     peak_mem_bytes_per_world: float | None
     solver_iterations: float
+    # The unsynchronised iterations' collection and learning phases (the runner's own clock), so
+    # overlap between the host's launches and the device's work stays in them.
+    phases_ms_per_iteration: dict[str, float]
 
     def to_dict(self, num_envs: int, raw_steps_per_s: float) -> dict:
         total = self.total_ms_per_iteration
@@ -154,6 +159,8 @@ class TrainProfile:
             "ms_per_iteration": 1e3 * num_envs * self.steps_per_iteration / self.train_steps_per_s,
             "total_ms_per_iteration": total,
             "total_ms_per_step": total / self.steps_per_iteration,
+            "collection_ms_per_iteration": self.phases_ms_per_iteration["collection"],
+            "learning_ms_per_iteration": self.phases_ms_per_iteration["learning"],
             "stages": _stage_table(self.stages_ms_per_iteration, total, num_envs, self.steps_per_iteration),
             "physics_over_raw": self._physics_over_raw(num_envs, raw_steps_per_s),
             "solver_iterations": self.solver_iterations,
@@ -267,7 +274,9 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
         return (time.perf_counter() - t0) / n
 
     learn(warmup)
+    phases = dict(runner.phase_seconds)
     iteration_s = learn(iterations)
+    phases_ms = {k: 1e3 * (runner.phase_seconds[k] - phases[k]) / iterations for k in phases}
 
     iterations_seen = _SolverIterations(env.scene)  # each step's last substep (CUDA), or every substep
     clock = _StageClock(device, iterations, probes={"physics": iterations_seen, "solver": iterations_seen})
@@ -284,6 +293,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
         stages_ms_per_iteration=dict(clock.ms),
         peak_mem_bytes_per_world=_peak_bytes_per_world(device, env.num_envs) if cuda else None,
         solver_iterations=iterations_seen.mean,
+        phases_ms_per_iteration=phases_ms,
     )
 
 
@@ -378,7 +388,8 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
     train = all(p.train is not None for p in profiles) and bool(profiles)
     head = ["worlds", "raw steps/s", "env steps/s", "env/raw", "ms/step", "solver its"]
     if train:
-        head += ["train steps/s", "train/raw", "ms/iter", "physics/raw", "train solver its", "update"]
+        head += ["train steps/s", "train/raw", "ms/iter", "collect ms", "learn ms", "physics/raw", "train solver its",
+                 "update"]
     head += ["env KiB/world"] + (["train KiB/world"] if train else [])
     dicts = [p.to_dict() for p in profiles]
     scaling = []
@@ -389,6 +400,7 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
             t = d["train"]
             ratio = t["physics_over_raw"]
             row += [f"{t['train_env_steps_per_s']:,.0f}", f"{t['train_over_raw']:.3f}", f"{t['ms_per_iteration']:.2f}",
+                    f"{t['collection_ms_per_iteration']:.2f}", f"{t['learning_ms_per_iteration']:.2f}",
                     "-" if ratio is None else f"{ratio:.2f}", f"{t['solver_iterations']:.2f}", t["update_path"]]
         row += [_kib(p.peak_mem_bytes_per_world)] + ([_kib(p.train.peak_mem_bytes_per_world)] if train else [])
         scaling.append(row)

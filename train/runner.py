@@ -147,6 +147,10 @@ class SkillRunner(OnPolicyRunner):
         self.skill_sampler = skill_sampler
         # Wraps each named stage of learn() (csd profile installs a synchronising clock).
         self.stage_timer: StageTimer = untimed
+        # Wall seconds spent collecting and learning since construction, unsynchronised: collection ends
+        # at the rollout's one read-back (the finiteness check), learning at the update's loss read-back,
+        # so each includes the device work its launches queued (csd profile reads the differences).
+        self.phase_seconds = {"collection": 0.0, "learning": 0.0}
         self.owns_process_group = False
         super().__init__(env, rsl_rl_cfg(cfg, int(env.max_episode_length)), log_dir=None, device=device)
         self.run_dir = run_dir if self.gpu_global_rank == 0 else None
@@ -232,6 +236,8 @@ class SkillRunner(OnPolicyRunner):
                 with timer("update_other"):
                     loss_dict = self.alg.update()
                 t2 = time.perf_counter()
+                self.phase_seconds["collection"] += t1 - t0
+                self.phase_seconds["learning"] += t2 - t1
                 self.current_learning_iteration = it + 1
                 with timer("episode_stats"):
                     episode_means = episodes.means()
