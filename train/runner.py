@@ -147,9 +147,10 @@ class SkillRunner(OnPolicyRunner):
         self.skill_sampler = skill_sampler
         # Wraps each named stage of learn() (csd profile installs a synchronising clock).
         self.stage_timer: StageTimer = untimed
-        # Wall seconds spent collecting and learning since construction, unsynchronised: collection ends
-        # at the rollout's one read-back (the finiteness check), learning at the update's loss read-back,
-        # so each includes the device work its launches queued (csd profile reads the differences).
+        # Wall seconds spent collecting and learning (returns included) since construction, unsynchronised:
+        # collection ends at the rollout's one read-back (the finiteness check, on by default), learning at
+        # the update's loss read-back, so each includes the device work its launches queued (csd profile
+        # reads the differences).
         self.phase_seconds = {"collection": 0.0, "learning": 0.0}
         self.owns_process_group = False
         super().__init__(env, rsl_rl_cfg(cfg, int(env.max_episode_length)), log_dir=None, device=device)
