@@ -236,15 +236,15 @@ class SkillRunner(OnPolicyRunner):
                         self.alg.compute_returns(obs)
                 with timer("update_other"):
                     loss_dict = self.alg.update()
-                t2 = time.perf_counter()
-                self.phase_seconds["collection"] += t1 - t0
-                self.phase_seconds["learning"] += t2 - t1
+                collect_s, learn_s = t1 - t0, time.perf_counter() - t1
+                self.phase_seconds["collection"] += collect_s
+                self.phase_seconds["learning"] += learn_s
                 self.current_learning_iteration = it + 1
                 with timer("episode_stats"):
                     episode_means = episodes.means()
-                sps = frames / (t2 - t0)
+                sps = frames / (collect_s + learn_s)
                 if writer is not None:
-                    self._write_scalars(writer, it, loss_dict, episode_means, sps, t1 - t0, t2 - t1)
+                    self._write_scalars(writer, it, loss_dict, episode_means, sps, collect_s, learn_s)
                 postfix = {"sps": f"{sps:.0f}", "r_int": f"{loss_dict['intrinsic_reward']:.3g}",
                            "r_ext": f"{loss_dict['extrinsic_reward']:.3g}"}
                 if "episode/distance_mean" in episode_means:
