@@ -264,6 +264,22 @@ class SkillPPO(PPO):
         return loss_dict
 
     def _update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
+        policy, encoder = self._queue_updates_fast(states, next_states, skills)
+        # rsl-rl's normaliser update makes ``torch.tensor(n, device=...)``, a blocking host→device copy
+        # (pytorch/pytorch#120996): run only after both updates are queued, it waits for them, not the
+        # encoder update's queueing for the PPO update's end.
+        self._finish_policy_update()
+        # The update's one host sync.
+        values = torch.cat((policy, self._lr.view(1), encoder, self.lagrange.value.view(1))).tolist()
+        loss_dict = dict(zip(("value", "surrogate", "entropy"), values[:3]))
+        self.learning_rate = values[3]
+        self._check_policy_losses(loss_dict)
+        return loss_dict | self._encoder_logs(values[4:-1], values[-1])
+
+    def _queue_updates_fast(self, states: torch.Tensor, next_states: torch.Tensor,
+                            skills: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both updates queued without a host sync: the mean (value, surrogate, entropy) losses and the
+        means of _ENCODER_LOGS, as device tensors."""
         side = self._encoder_stream
         if side is not None:
             current = torch.cuda.current_stream(self.device)
@@ -282,12 +298,7 @@ class SkillPPO(PPO):
                     encoder = self._encoder_update_fast(states, next_states, skills)
                 current.wait_stream(side)
                 encoder.record_stream(current)
-        # The update's one host sync.
-        values = torch.cat((policy, self._lr.view(1), encoder, self.lagrange.value.view(1))).tolist()
-        loss_dict = dict(zip(("value", "surrogate", "entropy"), values[:3]))
-        self.learning_rate = values[3]
-        self._check_policy_losses(loss_dict)
-        return loss_dict | self._encoder_logs(values[4:-1], values[-1])
+        return policy, encoder
 
     def _guard_policy_update(self, update: Callable[[], _T]) -> _T:
         try:
@@ -369,8 +380,8 @@ class SkillPPO(PPO):
         return torch.cat([c.reshape(c.shape[0], -1).float() for c in columns], dim=1)
 
     def _policy_update_fast(self) -> torch.Tensor:
-        """rsl-rl's PPO update (feed-forward, Adam, one GPU) without host syncs; the mean (value, surrogate,
-        entropy) losses as a device tensor (3,)."""
+        """rsl-rl's PPO epochs (feed-forward, Adam, one GPU) without host syncs; the mean (value, surrogate,
+        entropy) losses as a device tensor (3,). :meth:`_finish_policy_update` completes the update."""
         st = self.storage
         batch = st.num_envs * st.num_transitions_per_env
         m = self.num_mini_batches
@@ -384,11 +395,15 @@ class SkillPPO(PPO):
         for _ in range(self.num_learning_epochs):
             for i in range(m):
                 self._policy_minibatch(data, indices[i * batch // m : (i + 1) * batch // m])
-        obs = st.observations.flatten(0, 1)
+        return self._policy_sums / (self.num_learning_epochs * m)
+
+    def _finish_policy_update(self) -> None:
+        """The end of rsl-rl's PPO update, after its epochs: the normalisers learn the rollout's
+        observations, and the storage is cleared."""
+        obs = self.storage.observations.flatten(0, 1)
         self.actor.update_normalization(obs)
         self.critic.update_normalization(obs)
-        st.clear()
-        return self._policy_sums / (self.num_learning_epochs * m)
+        self.storage.clear()
 
     def _policy_step(self, batch: torch.Tensor) -> None:
         """One PPO mini-batch step on rows of :meth:`_policy_data` (rsl-rl's ``PPO.update`` loop body)."""
