@@ -238,6 +238,7 @@ def test_tf32_updates_hold_for_the_updates_only(fast, path):
     assert runner.alg.update_path == path
 
 
+@pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 @pytest.mark.parametrize("method, schedule, desired_kl", CASES)
 def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedule, desired_kl, monkeypatch, recwarn):
@@ -274,6 +275,7 @@ def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedu
         assert math.isclose(float(graphed.lagrange.value), float(alg.lagrange.value), rel_tol=1e-5), name
 
 
+@pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 def test_a_step_that_cannot_be_captured_runs_eagerly_and_random_draws_still_work():
     from csd.fast_update import MiniBatchStep, fused_adam
