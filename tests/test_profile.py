@@ -70,6 +70,15 @@ def test_training_profile_on_cpu(tmp_path, capsys):
     # together they lie inside the iteration (its progress bar and episode means are outside them).
     assert t["collection_ms_per_iteration"] > 0 and t["learning_ms_per_iteration"] > 0
     assert t["collection_ms_per_iteration"] + t["learning_ms_per_iteration"] <= t["ms_per_iteration"]
+    # One update under torch's profiler: its operators, heaviest first, the MLPs' matrix products among them.
+    kernels = t["update_kernels"]
+    assert 0 < len(kernels) <= 15
+    ms = [k["ms_per_iteration"] for k in kernels]
+    assert min(ms) >= 0 and ms == sorted(ms, reverse=True)
+    assert min(k["calls_per_iteration"] for k in kernels) >= 1
+    assert sum(ms) <= t["update_kernel_ms"] + 1e-9
+    names = {k["name"] for k in kernels}
+    assert names & {"aten::addmm", "aten::mm"}, names
 
 
 def _hand_built_profiles() -> list:
@@ -86,7 +95,10 @@ def _hand_built_profiles() -> list:
             peak_mem_bytes_per_world=float(rng.uniform(1e4, 1e5)), solver_iterations=float(rng.uniform(1, 10)),
             train=TrainProfile("ours", n == 4096, "fast, graphed" if n == 4096 else "stock", 24, 3, train, 300.0,
                                {"act": 12.0, "ppo_update": 250.0} | ({"physics": 96.0} if n == 4096 else {}), None,
-                               float(rng.uniform(1, 10)), dict(zip(("collection", "learning"), rng.uniform(1, 100, 2)))),
+                               float(rng.uniform(1, 10)), dict(zip(("collection", "learning"), rng.uniform(1, 100, 2))),
+                               [{"name": "void cutlass::Kernel2<" + "x" * 200 + ">", "ms_per_iteration": 61.25,
+                                 "calls_per_iteration": 120}, {"name": "elu", "ms_per_iteration": 7.5,
+                                                                "calls_per_iteration": 360}], 90.0),
         ))
     return out
 
@@ -131,6 +143,13 @@ def test_markdown_report_carries_the_json_numbers():
         assert [r[0] for r in stage_rows] == list(p.stages_ms)
         shares = [float(r[stage_head.index("share")].rstrip("%")) for r in stage_rows]
         assert sum(shares) == pytest.approx(100.0, abs=0.2)
+        kernel_head, *kernel_rows = tables[f"top kernels by device time of one update at {p.num_envs} worlds "
+                                           "(torch's profiler; 90.00 ms over all of them)"]
+        assert kernel_head == ["kernel", "ms/iter", "calls/iter"]
+        (long, _), (short, _) = [(r[0], r) for r in kernel_rows]
+        assert len(long) == 100 and long.startswith("void cutlass::Kernel2<x") and long.endswith("…")
+        assert short == "elu"
+        assert [(float(r[1]), int(r[2])) for r in kernel_rows] == [(61.25, 120), (7.5, 360)]
 
 
 def test_text_report_aligns_every_table():

@@ -25,6 +25,12 @@ worlds, with a :class:`train.runner.SkillRunner` (``train``):
   ``update_other`` is what ``update`` does outside the PPO and encoder updates (checks, the final
   read-back). Times are per iteration and per 50 Hz step.
 
+* per kernel of the update: torch's profiler over one more iteration's ``update`` (the PPO and encoder
+  updates and what surrounds them), top kernels by device time on CUDA, those the mini-batch graphs
+  replay included (``update_kernels``; on the CPU, operators by self CPU time), with the sum over every
+  kernel (``update_kernel_ms``): where it exceeds ``learning_ms_per_iteration``, kernels of the two
+  updates ran at the same time.
+
 ``solver_iterations`` (env and training): the most iterations any world's constraint solve took, mean
 over the solves seen in the stage split (the env's: every substep of the standing robots raw stepping
 also holds; training's: each step's last substep). On CUDA the solve iterates until every world has
@@ -44,7 +50,7 @@ import sys
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -145,6 +151,9 @@ class TrainProfile:
     # The unsynchronised iterations' collection and learning phases (the runner's own clock), so
     # overlap between the host's launches and the device's work stays in them.
     phases_ms_per_iteration: dict[str, float]
+    # Top kernels of one update (name, ms and calls per iteration), and the sum over all its kernels.
+    update_kernels: list[dict] = field(default_factory=list)
+    update_kernel_ms: float = 0.0
 
     def to_dict(self, num_envs: int, raw_steps_per_s: float) -> dict:
         total = self.total_ms_per_iteration
@@ -165,6 +174,8 @@ class TrainProfile:
             "physics_over_raw": self._physics_over_raw(num_envs, raw_steps_per_s),
             "solver_iterations": self.solver_iterations,
             "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
+            "update_kernels": self.update_kernels,
+            "update_kernel_ms": self.update_kernel_ms,
         }
 
     def _physics_over_raw(self, num_envs: int, raw_steps_per_s: float) -> float | None:
@@ -244,7 +255,38 @@ def _peak_bytes_per_world(device: str, num_envs: int) -> float:
     return (warp_peak + torch.cuda.max_memory_allocated(device)) / num_envs
 
 
-def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 2) -> TrainProfile:
+def _update_kernels(alg, learn_one: Callable[[], object], device: str, top: int) -> tuple[list[dict], float]:
+    """Torch's profiler around ``alg.update`` during ``learn_one()`` (one iteration): the ``top`` kernels
+    by device time on CUDA (by self CPU time of its operators elsewhere) as ``{"name", "ms_per_iteration",
+    "calls_per_iteration"}``, and the sum over all of them in ms."""
+    from torch.autograd import DeviceType
+    from torch.profiler import ProfilerActivity, profile
+
+    cuda = device.startswith("cuda")
+    prof = profile(activities=[ProfilerActivity.CUDA if cuda else ProfilerActivity.CPU])
+    update = alg.update
+
+    def profiled_update():
+        with prof:
+            out = update()
+            _sync(device)
+        return out
+
+    alg.update = profiled_update
+    try:
+        learn_one()
+    finally:
+        del alg.update
+    rows = [
+        {"name": e.key, "ms_per_iteration": (e.self_device_time_total if cuda else e.self_cpu_time_total) / 1e3,
+         "calls_per_iteration": e.count}
+        for e in prof.key_averages() if not cuda or e.device_type == DeviceType.CUDA
+    ]
+    rows.sort(key=lambda r: -r["ms_per_iteration"])
+    return rows[:top], sum(r["ms_per_iteration"] for r in rows)
+
+
+def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 2, top: int = 15) -> TrainProfile:
     """Profile training ``cfg.env.num_envs`` worlds with ``cfg``'s method on ``device`` over ``iterations``
     iterations (after ``warmup`` iterations), then split ``iterations`` more iterations by stage."""
     from csd.env import make_env
@@ -282,6 +324,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     clock = _StageClock(device, iterations, probes={"physics": iterations_seen, "solver": iterations_seen})
     with _clocked(clock, env, runner, alg, graphed=True):
         total_s = learn(iterations)
+    kernels, kernel_ms = _update_kernels(alg, lambda: learn(1), device, top)
     return TrainProfile(
         method=cfg.objective.method,
         fast_update=alg.fast_update,
@@ -294,6 +337,8 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
         peak_mem_bytes_per_world=_peak_bytes_per_world(device, env.num_envs) if cuda else None,
         solver_iterations=iterations_seen.mean,
         phases_ms_per_iteration=phases_ms,
+        update_kernels=kernels,
+        update_kernel_ms=kernel_ms,
     )
 
 
@@ -428,7 +473,21 @@ def _sections(profiles: Sequence[Profile]) -> list[tuple[str, list[str], list[li
                 [[n, f"{s['ms_per_iteration']:.3f}", f"{s['ms_per_step']:.3f}", f"{s['us_per_step_per_world']:.3f}",
                   f"{100 * s['share']:.1f}%"] for n, s in t["stages"].items()],
             ))
+            if p.train.update_kernels:
+                what = "kernels by device time" if p.device.startswith("cuda") else "operators by self CPU time"
+                out.append((
+                    f"top {what} of one update at {p.num_envs} worlds (torch's profiler; "
+                    f"{p.train.update_kernel_ms:.2f} ms over all of them)",
+                    ["kernel", "ms/iter", "calls/iter"],
+                    [[_short(k["name"]), f"{k['ms_per_iteration']:.3f}", str(k["calls_per_iteration"])]
+                     for k in p.train.update_kernels],
+                ))
     return out
+
+
+def _short(name: str, width: int = 100) -> str:
+    # cuBLAS and torch kernel names are C++ templates hundreds of characters long; the JSON keeps them whole.
+    return name if len(name) <= width else name[: width - 1] + "…"
 
 
 def format_table(profiles: Sequence[Profile], markdown: bool = False) -> str:
@@ -523,7 +582,10 @@ def run_from_args(a: argparse.Namespace) -> list[Profile]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_arguments(p)
-    run_from_args(p.parse_args(argv))
+    args = p.parse_args(argv)
+    # As `csd profile`: stdout carries the report, and Warp would print its start-up and module loads there.
+    wp.config.log_level = wp.LOG_WARNING
+    run_from_args(args)
     return 0
 
 
