@@ -288,9 +288,10 @@ class PPOConfig:
         True, "with CUDA graphs, run the encoder update on a second CUDA stream beside the PPO update (same maths)"
     )
     tf32_updates: bool = opt(
-        False,
-        "TF32 tensor-core matmuls in the PPO and encoder updates (CUDA; not the stock FP32: inputs "
-        "rounded to a 10-bit mantissa, accumulated in FP32); collection stays FP32",
+        True,
+        "TF32 tensor-core matmuls in the PPO and encoder updates (CUDA: inputs rounded to a 10-bit mantissa, "
+        "accumulated in FP32), as the Orbit/Isaac Lab rsl-rl training scripts the paper's setup comes from "
+        "set for the whole process; off: rsl-rl's own FP32; collection stays FP32 either way",
     )
 
     def __post_init__(self) -> None:

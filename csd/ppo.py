@@ -100,8 +100,9 @@ class SkillPPO(PPO):
         overlap_updates: with ``cuda_graphs``, run the encoder update on a second CUDA stream while the
             PPO update runs (the two read the rollout and write disjoint state; the host queues both
             updates' replays in well under their GPU time, so they can share the GPU).
-        tf32_updates: run the PPO and encoder updates' FP32 matmuls on TF32 tensor cores (a departure
-            from the stock FP32 maths, opt-in; the rollout's forward passes stay FP32).
+        tf32_updates: run the PPO and encoder updates' FP32 matmuls on TF32 tensor cores, as Orbit's and
+            Isaac Lab's rsl-rl training scripts do for the whole process (rsl-rl alone keeps torch's
+            FP32); the rollout's forward passes stay FP32. CUDA only: elsewhere it changes nothing.
         device, multi_gpu_cfg, **ppo_kwargs: passed on to PPO.
 
     Attributes:
@@ -121,7 +122,7 @@ class SkillPPO(PPO):
         fast_update: bool = True,
         cuda_graphs: bool = True,
         overlap_updates: bool = True,
-        tf32_updates: bool = False,
+        tf32_updates: bool = True,
         device: str = "cpu",
         multi_gpu_cfg: dict | None = None,
         **ppo_kwargs,
@@ -475,14 +476,15 @@ class SkillPPO(PPO):
         """``"stock"``, ``"fast"``, or ``"fast, graphed"`` once both updates' mini-batch steps replay as
         CUDA graphs (a step that could not be captured runs eagerly, with a warning); ``", overlapped"``
         is added where the encoder update runs on its own stream, ``", tf32"`` where the updates' matmuls
-        run as TF32."""
+        run as TF32 (on CUDA)."""
         if not self.fast_update:
             path = "stock"
         elif self._policy_minibatch.graphed and self._encoder_minibatch.graphed:
             path = "fast, graphed" + (", overlapped" if self._encoder_stream is not None else "")
         else:
             path = "fast"
-        return path + (", tf32" if self.tf32_updates else "")
+        tf32 = self.tf32_updates and torch.device(self.device).type == "cuda"
+        return path + (", tf32" if tf32 else "")
 
     def train_mode(self) -> None:
         super().train_mode()

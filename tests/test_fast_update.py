@@ -218,8 +218,9 @@ def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, m
         _train({"other": other}, monkeypatch)  # the loaded optimisers step
 
 
-@pytest.mark.parametrize("fast, path", [(True, "fast, tf32"), (False, "stock, tf32")])
+@pytest.mark.parametrize("fast, path", [(True, "fast"), (False, "stock")])
 def test_tf32_updates_hold_for_the_updates_only(fast, path):
+    """The setting is torch's CUDA one, so the CPU can check where it holds; the path names TF32 on CUDA only."""
     runner = _runner(_cfg("ours", "adaptive", 8e-3, fast=fast, tf32=True), "cpu")
     matmul = torch.backends.cuda.matmul
     before, seen = matmul.fp32_precision, {}
