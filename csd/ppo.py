@@ -267,8 +267,8 @@ class SkillPPO(PPO):
     def _update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
         policy, encoder = self._queue_updates_fast(states, next_states, skills)
         # rsl-rl's normaliser update makes ``torch.tensor(n, device=...)``, a blocking host→device copy
-        # (pytorch/pytorch#120996): run only after both updates are queued, it waits for them, not the
-        # encoder update's queueing for the PPO update's end.
+        # (pytorch/pytorch#120996). After both updates are queued, the host waits there for both; before
+        # the encoder update, it would hold that update back until the PPO update had run.
         self._finish_policy_update()
         # The update's one host sync.
         values = torch.cat((policy, self._lr.view(1), encoder, self.lagrange.value.view(1))).tolist()

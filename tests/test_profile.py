@@ -146,7 +146,7 @@ def test_markdown_report_carries_the_json_numbers():
         kernel_head, *kernel_rows = tables[f"top kernels by device time of one update at {p.num_envs} worlds "
                                            "(torch's profiler; 90.00 ms over all of them)"]
         assert kernel_head == ["kernel", "ms/iter", "calls/iter"]
-        (long, _), (short, _) = [(r[0], r) for r in kernel_rows]
+        long, short = (r[0] for r in kernel_rows)
         assert len(long) == 100 and long.startswith("void cutlass::Kernel2<x") and long.endswith("…")
         assert short == "elu"
         assert [(float(r[1]), int(r[2])) for r in kernel_rows] == [(61.25, 120), (7.5, 360)]
