@@ -255,28 +255,27 @@ def _peak_bytes_per_world(device: str, num_envs: int) -> float:
     return (warp_peak + torch.cuda.max_memory_allocated(device)) / num_envs
 
 
-def _update_kernels(alg, learn_one: Callable[[], object], device: str, top: int) -> tuple[list[dict], float]:
-    """Torch's profiler around ``alg.update`` during ``learn_one()`` (one iteration): the ``top`` kernels
-    by device time on CUDA (by self CPU time of its operators elsewhere) as ``{"name", "ms_per_iteration",
-    "calls_per_iteration"}``, and the sum over all of them in ms."""
+def _update_kernels(runner, learn_one: Callable[[], object], device: str, top: int) -> tuple[list[dict], float]:
+    """Torch's profiler around the runner's ``update_other`` stage (``alg.update``) during ``learn_one()``
+    (one iteration): the ``top`` kernels by device time on CUDA (by self CPU time of its operators
+    elsewhere) as ``{"name", "ms_per_iteration", "calls_per_iteration"}``, and the sum over all of them in ms."""
     from torch.autograd import DeviceType
     from torch.profiler import ProfilerActivity, profile
 
     cuda = device.startswith("cuda")
     prof = profile(activities=[ProfilerActivity.CUDA if cuda else ProfilerActivity.CPU])
-    update = alg.update
 
-    def profiled_update():
+    @contextlib.contextmanager
+    def profiled(name: str) -> Iterator[None]:
+        if name != "update_other":
+            yield
+            return
         with prof:
-            out = update()
+            yield
             _sync(device)
-        return out
 
-    alg.update = profiled_update
-    try:
+    with _clocked(profiled, runner, graphed=True):
         learn_one()
-    finally:
-        del alg.update
     rows = [
         {"name": e.key, "ms_per_iteration": (e.self_device_time_total if cuda else e.self_cpu_time_total) / 1e3,
          "calls_per_iteration": e.count}
@@ -324,7 +323,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
     clock = _StageClock(device, iterations, probes={"physics": iterations_seen, "solver": iterations_seen})
     with _clocked(clock, env, runner, alg, graphed=True):
         total_s = learn(iterations)
-    kernels, kernel_ms = _update_kernels(alg, lambda: learn(1), device, top)
+    kernels, kernel_ms = _update_kernels(runner, lambda: learn(1), device, top)
     return TrainProfile(
         method=cfg.objective.method,
         fast_update=alg.fast_update,
