@@ -1,4 +1,5 @@
-"""Shared test fixtures: the repository root, the reference data directory, a quiet Warp."""
+"""Shared test fixtures: the repository root, the reference data directory, a quiet Warp, a 64-world
+ANYmal training runner and its rollout step."""
 
 from __future__ import annotations
 
@@ -25,22 +26,35 @@ def shared_dir() -> Path:
 
 
 @pytest.fixture
-def rollout_step():
-    """``make(device)`` → ``(step, obs, stats)``: the runner's rollout step on a 64-world ANYmal env with
-    8-step episodes (act → env.step → process_env_step → episode statistics, as ``SkillRunner.learn``
-    runs it), its first observation and the episode statistics it adds to."""
+def anymal_runner():
+    """``make(device)`` → ``(env, runner)``: a training runner on a 64-world ANYmal env with 8-step
+    episodes, its skill sampler set, as ``csd train`` builds them."""
 
     def make(device: str):
         from csd.config import EnvConfig, TrainConfig
         from csd.env import make_env
         from csd.skills import SkillSampler
-        from train.runner import SkillRunner, _EpisodeStats
+        from train.runner import SkillRunner
 
         cfg = TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device=device)
         env = make_env(cfg, device)
         sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
         env.set_skill_sampler(sampler)
-        runner = SkillRunner(env, cfg, None, device, sampler)
+        return env, SkillRunner(env, cfg, None, device, sampler)
+
+    return make
+
+
+@pytest.fixture
+def rollout_step(anymal_runner):
+    """``make(device)`` → ``(step, obs, stats)``: the runner's rollout step on :func:`anymal_runner`'s env
+    (act → env.step → process_env_step → episode statistics, as ``SkillRunner.learn`` runs it), its
+    first observation and the episode statistics it adds to."""
+
+    def make(device: str):
+        from train.runner import _EpisodeStats
+
+        env, runner = anymal_runner(device)
         stats = _EpisodeStats()
 
         def step(obs):

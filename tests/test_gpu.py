@@ -103,20 +103,11 @@ def test_the_collection_step_makes_no_host_sync(rollout_step):
     assert stats.means()
 
 
-def test_the_fast_update_is_queued_without_a_host_sync(monkeypatch):
+def test_the_fast_update_is_queued_without_a_host_sync(anymal_runner, monkeypatch):
     """The second update's PPO and encoder steps are queued with torch's sync debugging set to raise: a
     sync there (rsl-rl's normaliser update makes one) would hold the encoder update's queueing until
     the PPO update has run, and so take away their overlap."""
-    from csd.config import EnvConfig, TrainConfig
-    from csd.env import make_env
-    from csd.skills import SkillSampler
-    from train.runner import SkillRunner
-
-    cfg = TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device="cuda:0")
-    env = make_env(cfg, "cuda:0")
-    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
-    env.set_skill_sampler(sampler)
-    runner = SkillRunner(env, cfg, None, "cuda:0", sampler)
+    _, runner = anymal_runner("cuda:0")
     alg = runner.alg
     queue, checked = alg._queue_updates_fast, []
 
