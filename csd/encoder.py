@@ -15,6 +15,8 @@ import torch
 from rsl_rl.modules import MLP
 from torch import nn
 
+from csd.fast_update import mlp_forward
+
 
 class SkillEncoder(nn.Module):
     """φ: an MLP (ReLU between the hidden layers, linear output) from the raw state to the latent.
@@ -40,6 +42,13 @@ class SkillEncoder(nn.Module):
         return self.mlp(state)
 
     def transition(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
-        """Δφ = φ(s′) − φ(s) of a batch of transitions, float (B, d); one forward pass for both ends."""
-        phi = self.mlp(torch.cat((state, next_state), dim=0))
+        """Δφ = φ(s′) − φ(s) of a batch of transitions, float (B, d); one forward pass for both ends.
+
+        The MLP runs through :func:`csd.fast_update.mlp_forward` (the values of ``self.mlp``, a faster
+        backward) on every learning path. Where s and s′ share a ReLU pattern, Δφ does not depend on the
+        hidden biases at all, so their gradients are mostly rounding noise, which Adam scales up to steps
+        of about the learning rate: two paths summing those gradients in different orders would train
+        visibly different encoders from the same data.
+        """
+        phi = mlp_forward(self.mlp, torch.cat((state, next_state), dim=0))
         return phi[state.shape[0]:] - phi[: state.shape[0]]

@@ -9,7 +9,11 @@ the host, Adam's per-parameter loops), not by arithmetic. Here
   fused Adam (:func:`fused_adam`) that takes it as a tensor;
 * one optimisation step on a mini-batch is a :class:`MiniBatchStep`: on CUDA it is captured once as a
   CUDA graph and replayed, its input a static buffer filled by one ``index_select`` per mini-batch;
-* losses are summed on the device and read once, at the end of the update.
+* losses are summed on the device and read once, at the end of the update;
+* the MLPs' ``Linear`` layers run through :func:`mlp_forward`, whose backward takes the bias gradient
+  (the column sums of the output gradient) as a matrix-vector product instead of autograd's
+  ``sum(0)``: at 4096 worlds that reduction was the update's top kernel on an H100 (32 ms of 169 with
+  TF32, about 49 µs a call where reading the gradient once takes a few).
 
 PyTorch's rules for CUDA graphs that this relies on: static shapes (one graph per mini-batch size),
 no host synchronisation and no random draws inside the captured step (the permutations are drawn
@@ -94,6 +98,37 @@ def make_fused(optimizer: torch.optim.Adam, capturable: bool, lr: torch.Tensor |
             entry = optimizer.state.get(p, {})
             if isinstance(entry.get("step"), torch.Tensor):
                 entry["step"] = entry["step"].to(p.device, torch.float32)
+
+
+class _Linear(torch.autograd.Function):
+    """``x @ Wᵀ + b`` with the bias gradient computed as ``gradᵀ · 1`` (cuBLAS gemv), not ``grad.sum(0)``.
+
+    The same maths as ``nn.functional.linear`` on (B, in) inputs; only the order of the bias gradient's
+    floating-point sum differs.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(x, weight)
+        return torch.addmm(bias, x, weight.t())
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor, torch.Tensor]:
+        x, weight = ctx.saved_tensors
+        grad_x = grad @ weight if ctx.needs_input_grad[0] else None
+        grad_bias = torch.mv(grad.t(), grad.new_ones(grad.shape[0]))
+        return grad_x, grad.t() @ x, grad_bias
+
+
+def mlp_forward(mlp: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``mlp(x)`` for a sequential MLP (rsl-rl's ``MLP``) on a (B, in) batch, its biased ``nn.Linear``
+    layers run as :class:`_Linear`; other layers run as they are."""
+    for layer in mlp:
+        if type(layer) is nn.Linear and layer.bias is not None:
+            x = _Linear.apply(x, layer.weight, layer.bias)
+        else:
+            x = layer(x)
+    return x
 
 
 class MiniBatchStep:

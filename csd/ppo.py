@@ -45,7 +45,7 @@ from torch import nn
 
 from csd.config import ObjectiveConfig, SkillConfig, TrainConfig, from_dict, to_dict
 from csd.encoder import SkillEncoder
-from csd.fast_update import MiniBatchStep, adaptive_learning_rate, fused_adam, make_fused, plain_optimizer_state
+from csd.fast_update import MiniBatchStep, adaptive_learning_rate, fused_adam, make_fused, mlp_forward, plain_optimizer_state
 from csd.objectives import LagrangeMultiplier, make_objective
 from csd.timing import StageTimer, untimed
 
@@ -412,9 +412,9 @@ class SkillPPO(PPO):
             batch[:, start:stop].unflatten(1, shape) for start, stop, shape in self._policy_layout
         )
         actor, critic = self.actor, self.critic
-        actor.distribution.update(actor.mlp(actor_in))
+        actor.distribution.update(mlp_forward(actor.mlp, actor_in))
         log_prob = actor.get_output_log_prob(actions)
-        values = critic.mlp(critic_in)
+        values = mlp_forward(critic.mlp, critic_in)
         params = actor.output_distribution_params
         entropy = actor.output_entropy
         if self.desired_kl is not None and self.schedule == "adaptive":

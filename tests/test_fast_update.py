@@ -22,7 +22,10 @@ import pytest
 import torch
 
 from csd import config as C
-from csd.fast_update import LR_MIN, adaptive_learning_rate
+from rsl_rl.modules import MLP
+from torch.utils._python_dispatch import TorchDispatchMode
+
+from csd.fast_update import LR_MIN, adaptive_learning_rate, mlp_forward
 from csd.pointmass import PointMassEnv
 from csd.skills import SkillSampler
 from train.runner import SkillRunner
@@ -193,6 +196,40 @@ def test_adaptive_learning_rate_is_rsl_rls_rule():
                          for l, k in zip(lr, kl)], dtype=torch.float64)
     torch.testing.assert_close(got.double(), want, rtol=1e-6, atol=0.0)
     assert (got > lr).any() and (got < lr).any() and (got == lr).any()
+
+
+class _OpLog(TorchDispatchMode):
+    def __init__(self) -> None:
+        super().__init__()
+        self.ops: list[str] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.ops.append(str(func.overloadpacket))
+        return func(*args, **(kwargs or {}))
+
+
+@pytest.mark.parametrize("activation, output", [("elu", 5), ("relu", (2, 3))])
+def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(activation, output):
+    torch.manual_seed(0)
+    mlp = MLP(7, output, (33, 17), activation=activation).double()
+    x = torch.randn(257, 7, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(257, *((output,) if isinstance(output, int) else output), dtype=torch.float64)
+    grads = []
+    for forward in (mlp, lambda inp: mlp_forward(mlp, inp)):
+        mlp.zero_grad()
+        x.grad = None
+        y = forward(x)
+        loss = (y * w).sum()
+        with _OpLog() as log:
+            loss.backward()
+        grads.append((y.detach(), x.grad.clone(), [p.grad.clone() for p in mlp.parameters()], log.ops))
+    (want_y, want_x, want_p, stock_ops), (got_y, got_x, got_p, ops) = grads
+    torch.testing.assert_close(got_y, want_y, rtol=1e-12, atol=0.0)
+    torch.testing.assert_close(got_x, want_x, rtol=1e-12, atol=1e-12)
+    for got, want in zip(got_p, want_p, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+    assert "aten.sum" in stock_ops and "aten.sum" not in ops
+    assert ops.count("aten.mv") == 3
 
 
 def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, monkeypatch):
