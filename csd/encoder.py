@@ -45,10 +45,9 @@ class SkillEncoder(nn.Module):
         """Δφ = φ(s′) − φ(s) of a batch of transitions, float (B, d); one forward pass for both ends.
 
         The MLP runs through :func:`csd.fast_update.mlp_forward` (the values of ``self.mlp``, a faster
-        backward) on every learning path. Where s and s′ share a ReLU pattern, Δφ does not depend on the
-        hidden biases at all, so their gradients are mostly rounding noise, which Adam scales up to steps
-        of about the learning rate: two paths summing those gradients in different orders would train
-        visibly different encoders from the same data.
+        backward) on every learning path, the two ends as two blocks, so that the output bias, which
+        cancels in Δφ, gets a gradient of exactly 0 rather than rounding noise that Adam would turn into
+        steps of about the learning rate.
         """
-        phi = mlp_forward(self.mlp, torch.cat((state, next_state), dim=0))
+        phi = mlp_forward(self.mlp, torch.cat((state, next_state), dim=0), blocks=2)
         return phi[state.shape[0]:] - phi[: state.shape[0]]

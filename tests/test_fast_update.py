@@ -5,10 +5,6 @@ once, by the stock runner, and copied), with the same permutations (``torch.rand
 a fixed list, since the stock PPO update also draws action samples it discards and so shifts the
 random stream). Mini-batches of uneven sizes (160 rows into 3) make the graphed path capture one
 graph per size.
-
-φ's output bias is left out of the weight comparison: it cancels in Δφ = φ(s′) − φ(s), so its exact
-gradient is 0 and the computed one is rounding noise, which Adam scales up to steps of about the
-learning rate whatever the path. It has no effect on any loss, which are all compared.
 """
 
 from __future__ import annotations
@@ -25,6 +21,7 @@ from csd import config as C
 from rsl_rl.modules import MLP
 from torch.utils._python_dispatch import TorchDispatchMode
 
+from csd.encoder import SkillEncoder
 from csd.fast_update import LR_MIN, adaptive_learning_rate, mlp_forward
 from csd.pointmass import PointMassEnv
 from csd.skills import SkillSampler
@@ -128,7 +125,6 @@ def _weights(runner: SkillRunner) -> dict[str, torch.Tensor]:
     out = {}
     for name, module in (("actor", alg.actor), ("critic", alg.critic), ("encoder", alg.encoder), ("lagrange", alg.lagrange)):
         out |= {f"{name}.{k}": v.detach().cpu().clone() for k, v in module.state_dict().items()}
-    del out[f"encoder.mlp.{len(alg.encoder.mlp) - 1}.bias"]  # see the module docstring
     return out
 
 
@@ -208,14 +204,14 @@ class _OpLog(TorchDispatchMode):
         return func(*args, **(kwargs or {}))
 
 
-@pytest.mark.parametrize("activation, output", [("elu", 5), ("relu", (2, 3))])
-def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(activation, output):
+@pytest.mark.parametrize("activation, output, blocks", [("elu", 5, 1), ("relu", (2, 3), 1), ("relu", 4, 2)])
+def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(activation, output, blocks):
     torch.manual_seed(0)
     mlp = MLP(7, output, (33, 17), activation=activation).double()
-    x = torch.randn(257, 7, dtype=torch.float64, requires_grad=True)
-    w = torch.randn(257, *((output,) if isinstance(output, int) else output), dtype=torch.float64)
+    x = torch.randn(2 * 129, 7, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(2 * 129, *((output,) if isinstance(output, int) else output), dtype=torch.float64)
     grads = []
-    for forward in (mlp, lambda inp: mlp_forward(mlp, inp)):
+    for forward in (mlp, lambda inp: mlp_forward(mlp, inp, blocks)):
         mlp.zero_grad()
         x.grad = None
         y = forward(x)
@@ -228,8 +224,30 @@ def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(act
     torch.testing.assert_close(got_x, want_x, rtol=1e-12, atol=1e-12)
     for got, want in zip(got_p, want_p, strict=True):
         torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
-    assert "aten.sum" in stock_ops and "aten.sum" not in ops
-    assert ops.count("aten.mv") == 3
+    assert "aten.sum" in stock_ops and ops.count("aten.bmm") == 3
+    assert ops.count("aten.sum") == (0 if blocks == 1 else 3)  # 2 block sums added, not a column reduction
+
+
+def test_mlp_forward_rejects_uneven_blocks():
+    with pytest.raises(ValueError, match="5 rows is not 2 equal blocks"):
+        mlp_forward(MLP(3, 2, (4,)), torch.zeros(5, 3), blocks=2)
+
+
+def test_the_encoders_output_bias_and_the_biases_of_unchanged_states_get_no_gradient():
+    """Gradient rows that are exact negatives across Δφ's two ends cancel exactly, in float32 as it trains."""
+    torch.manual_seed(0)
+    encoder = SkillEncoder(30, 2, (256, 128, 64))
+    s = torch.randn(1001, 30) * 3.0
+    moved = s + 0.05 * torch.randn_like(s)
+    output_bias = encoder.mlp[len(encoder.mlp) - 1].bias
+    for s_next in (moved, s.clone()):
+        encoder.zero_grad()
+        (encoder.transition(s, s_next) * torch.randn(1001, 2) * 50.0).sum().backward()
+        assert torch.count_nonzero(output_bias.grad) == 0
+    # s′ = s: Δφ does not depend on any bias.
+    for layer in encoder.mlp:
+        if isinstance(layer, torch.nn.Linear):
+            assert torch.count_nonzero(layer.bias.grad) == 0
 
 
 def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, monkeypatch):
