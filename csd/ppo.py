@@ -45,7 +45,8 @@ from torch import nn
 
 from csd.config import ObjectiveConfig, SkillConfig, TrainConfig, from_dict, to_dict
 from csd.encoder import SkillEncoder
-from csd.fast_update import MiniBatchStep, adaptive_learning_rate, fused_adam, make_fused, mlp_forward, plain_optimizer_state
+from csd.fast_update import (MiniBatchStep, adaptive_learning_rate, fused_adam, make_fused, mlp_forward,
+                             plain_optimizer_state)
 from csd.objectives import LagrangeMultiplier, make_objective
 from csd.timing import StageTimer, untimed
 

@@ -16,11 +16,10 @@ import math
 
 import pytest
 import torch
-
-from csd import config as C
 from rsl_rl.modules import MLP
 from torch.utils._python_dispatch import TorchDispatchMode
 
+from csd import config as C
 from csd.encoder import SkillEncoder
 from csd.fast_update import LR_MIN, adaptive_learning_rate, mlp_forward
 from csd.pointmass import PointMassEnv
