@@ -101,13 +101,13 @@ def make_fused(optimizer: torch.optim.Adam, capturable: bool, lr: torch.Tensor |
 
 
 class _Linear(torch.autograd.Function):
-    """``x @ Wᵀ + b`` on a (B, in) batch of ``blocks`` equal blocks of rows, whose bias gradient is the sum
-    of the blocks' column sums, each taken as a matrix-vector product (one batched cuBLAS call for all
-    blocks), not autograd's ``grad.sum(0)``.
+    """``x @ Wᵀ + b`` on a (B, in) batch of ``blocks`` equal blocks of rows, whose bias gradient is a
+    matrix-vector product (``gradᵀ · 1``, cuBLAS gemv) of the blocks' gradients added row by row, not
+    autograd's ``grad.sum(0)``.
 
     The same maths as ``nn.functional.linear``; only the order of the bias gradient's floating-point sum
-    differs. Every block is summed by the same kernel in the same order, so blocks whose gradient rows
-    are exact negatives of each other cancel exactly (see :func:`mlp_forward`).
+    differs. Rows of different blocks that are exact negatives of each other add up to exactly 0 before
+    the sum (see :func:`mlp_forward`).
     """
 
     @staticmethod
@@ -122,8 +122,8 @@ class _Linear(torch.autograd.Function):
         k = ctx.blocks
         rows, width = grad.shape
         grad_x = grad @ weight if ctx.needs_input_grad[0] else None
-        column_sums = torch.bmm(grad.new_ones(k, 1, rows // k), grad.reshape(k, rows // k, width)).view(k, width)
-        grad_bias = column_sums[0] if k == 1 else column_sums.sum(0)
+        paired = grad if k == 1 else grad.reshape(k, rows // k, width).sum(0)
+        grad_bias = torch.mv(paired.t(), paired.new_ones(rows // k))
         return grad_x, grad.t() @ x, grad_bias, None
 
 
@@ -131,12 +131,12 @@ def mlp_forward(mlp: nn.Sequential, x: torch.Tensor, blocks: int = 1) -> torch.T
     """``mlp(x)`` for a sequential MLP (rsl-rl's ``MLP``) on a (B, in) batch, its biased ``nn.Linear``
     layers run as :class:`_Linear`; other layers run as they are.
 
-    ``blocks``: B is that many equal blocks of rows. Their bias gradients are summed block by block, each
-    by the same kernel in the same order, and then added, so blocks whose gradient rows are exact
-    negatives of each other give exactly 0. Δφ = φ(s′) − φ(s) on ``cat(s, s′)`` (``blocks=2``) is such a
-    case at its output layer, whose bias cancels in Δφ, and at every layer for a transition that leaves
-    each ReLU on the same side at both ends. Summed in one pass, those zeros come out as rounding noise,
-    which Adam scales up to steps of about the learning rate.
+    ``blocks``: B is that many equal blocks of rows. The bias gradients add row i of every block first,
+    then sum, so a pair of rows that are exact negatives contributes exactly 0. Δφ = φ(s′) − φ(s) on
+    ``cat(s, s′)`` (``blocks=2``) makes such pairs: at its output layer for every transition (the output
+    bias cancels in Δφ), and at every layer for a transition that leaves each ReLU on the same side at
+    both ends. Summed in one pass, those zeros come out as rounding noise, which Adam scales up to steps
+    of about the learning rate.
     """
     if blocks < 1 or x.shape[0] % blocks:
         raise ValueError(f"mlp_forward: a batch of {x.shape[0]} rows is not {blocks} equal blocks")

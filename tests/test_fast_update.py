@@ -223,8 +223,8 @@ def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(act
     torch.testing.assert_close(got_x, want_x, rtol=1e-12, atol=1e-12)
     for got, want in zip(got_p, want_p, strict=True):
         torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
-    assert "aten.sum" in stock_ops and ops.count("aten.bmm") == 3
-    assert ops.count("aten.sum") == (0 if blocks == 1 else 3)  # 2 block sums added, not a column reduction
+    assert "aten.sum" in stock_ops and ops.count("aten.mv") == 3
+    assert ops.count("aten.sum") == (0 if blocks == 1 else 3)  # the blocks added row by row, not a column sum
 
 
 def test_mlp_forward_rejects_uneven_blocks():
