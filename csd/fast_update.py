@@ -13,7 +13,7 @@ the host, Adam's per-parameter loops), not by arithmetic. Here
 * the MLPs' ``Linear`` layers run through :func:`mlp_forward`, whose backward takes the bias gradient
   (the column sums of the output gradient) as a matrix-vector product instead of autograd's
   ``sum(0)``: at 4096 worlds that reduction was the update's top kernel on an H100 (32 ms of 169 with
-  TF32, about 49 µs a call where reading the gradient once takes a few).
+  TF32, about 49 µs a call where reading the widest gradient once takes about 17).
 
 PyTorch's rules for CUDA graphs that this relies on: static shapes (one graph per mini-batch size),
 no host synchronisation and no random draws inside the captured step (the permutations are drawn
