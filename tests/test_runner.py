@@ -63,6 +63,47 @@ def test_run_directory_holds_config_git_checkpoints_and_events(tmp_path):
     assert saved["iter"] == 3 and saved["csd"]["method"] == "ours"
 
 
+def test_every_iteration_logs_its_own_losses_once_the_encoders_are_read(tmp_path, monkeypatch):
+    """The runner holds an iteration's scalars until the next rollout (the encoder update may still run
+    then): every iteration still gets each of its scalars once, at its own step, the encoder's too."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from csd.ppo import SkillPPO
+
+    logged = []
+    encoder_logs = SkillPPO.encoder_logs
+
+    def recorded(alg):
+        out = encoder_logs(alg)
+        logged.append(out)
+        return out
+
+    monkeypatch.setattr(SkillPPO, "encoder_logs", recorded)
+    run = train(_cfg(tmp_path / "run", iterations=3), env=_env())
+    events = EventAccumulator(str(run))
+    events.Reload()
+    for key in ("Skill/encoder", "Skill/lambda", "Skill/intrinsic_reward", "Loss/surrogate", "Perf/steps_per_s"):
+        assert [e.step for e in events.Scalars(key)] == [0, 1, 2], key
+    # Each update's own means (a checkpoint reads the same ones again).
+    reads = [out["encoder"] for out in logged]
+    updates = [v for i, v in enumerate(reads) if i == 0 or v != reads[i - 1]]
+    assert len(updates) == 3
+    np.testing.assert_allclose([e.value for e in events.Scalars("Skill/encoder")], updates, rtol=1e-6)
+
+
+def test_a_non_finite_encoder_update_raises_before_any_checkpoint(tmp_path, monkeypatch):
+    from csd.ppo import _ENCODER_LOGS, SkillPPO
+
+    def poisoned(alg, data, step):
+        return torch.full((len(_ENCODER_LOGS) + 1,), float("nan"))
+
+    monkeypatch.setattr(SkillPPO, "_encoder_epochs", poisoned)
+    cfg = dataclasses.replace(_cfg(tmp_path / "run"), save_interval=1)
+    with pytest.raises(FloatingPointError, match="encoder encoder is nan"):
+        train(cfg, env=_env())
+    assert not list((tmp_path / "run").glob("model_*.pt"))
+
+
 def test_resume_continues_exactly(tmp_path):
     straight = train(_cfg(tmp_path / "a"), env=_env())
     first = train(_cfg(tmp_path / "b", iterations=2), env=_env())
@@ -166,24 +207,31 @@ def test_variants_derive_the_papers_ablations():
         variant_env(env, "everything")
 
 
-def test_process_env_step_adds_the_intrinsic_reward_and_keeps_the_successor(tmp_path):
+def test_compute_returns_adds_the_intrinsic_reward_and_process_env_step_keeps_the_successor(tmp_path):
     torch.manual_seed(0)
     cfg = dataclasses.replace(_cfg(tmp_path), objective=C.ObjectiveConfig(intrinsic_weight=2.5))
     env = _env()
     env.set_skill_sampler(SkillSampler(2, 50.0, 0, "cpu"))
     runner = SkillRunner(env, cfg, None, "cpu")
     alg = runner.alg
+    states, skills, next_states, rewards = [], [], [], []
     with torch.inference_mode():
         obs = env.get_observations()
-        actions = alg.act(obs)
-        state, skill = obs["state"].clone(), obs["skill"].clone()
-        obs, reward, done, extras = env.step(actions)
-        alg.process_env_step(obs, reward, done, extras)
-        dphi = alg.encoder(extras["next_state"]) - alg.encoder(state)
-        expected = 2.5 * alg.objective.intrinsic_reward(dphi, skill) + reward
-    torch.testing.assert_close(alg.storage.rewards[0, :, 0], expected)
-    torch.testing.assert_close(alg.next_states[0], extras["next_state"])
-    torch.testing.assert_close(alg.storage.observations["state"][0], state)
+        for _ in range(3):
+            actions = alg.act(obs)
+            states.append(obs["state"].clone())
+            skills.append(obs["skill"].clone())
+            obs, reward, done, extras = env.step(actions)
+            alg.process_env_step(obs, reward, done, extras)
+            next_states.append(extras["next_state"].clone())
+            rewards.append(reward.clone())
+        torch.testing.assert_close(alg.storage.rewards[:3, :, 0], torch.stack(rewards))
+        alg.compute_returns(obs)
+        expected = [2.5 * alg.objective.intrinsic_reward(alg.encoder(n) - alg.encoder(s), z) + r
+                    for s, z, n, r in zip(states, skills, next_states, rewards, strict=True)]
+    torch.testing.assert_close(alg.storage.rewards[:3, :, 0], torch.stack(expected))
+    torch.testing.assert_close(alg.next_states[:3], torch.stack(next_states))
+    torch.testing.assert_close(alg.storage.observations["state"][:3], torch.stack(states))
 
 
 class _ScalarReads(TorchDispatchMode):
