@@ -362,8 +362,9 @@ def test_the_host_leaves_the_update_while_the_encoder_update_runs_and_the_next_r
     with torch.no_grad():
         after = alg.objective.intrinsic_reward(alg.encoder.transition(s, s_next), z).mean()
         before = alg.objective.intrinsic_reward(encoder_before.transition(s, s_next), z).mean()
-    assert abs(float(after - before)) > 1e-4
-    torch.testing.assert_close(alg._reward_sums[0], after)
+    # The update moves the mean reward far more than the tolerance below, so the check can tell them apart.
+    assert abs(float(after - before)) > 1e-4 * abs(float(after))
+    torch.testing.assert_close(alg._reward_sums[0], after, rtol=1e-6, atol=0.0)
     assert all(math.isfinite(v) for v in alg.encoder_logs().values())
 
 
