@@ -8,21 +8,16 @@ multiplier λ), optimisers and state dict:
   the module's own buffer; s_t and z are the ``state`` and ``skill`` groups already in rsl-rl's rollout
   storage. The env's reward (already weighted) is stored as rsl-rl stores it.
 * ``compute_returns``: r_int from (s_t, s_{t+1}, z) for the whole rollout in one batched pass of φ,
-  added to the stored reward (``intrinsic_weight · r_int``), then rsl-rl's returns. φ does not change
-  during a rollout, so this is the reward a per-step pass would give (up to the order of two float
-  additions: rsl-rl adds the time-out bootstrap γ·V to the stored reward first). One pass instead of
-  one per step, and the encoder update of the last iteration may still run during the rollout: it only
-  has to end before this pass.
+  added to the stored reward as ``intrinsic_weight · r_int``, then rsl-rl's returns. φ does not change
+  during a rollout, so this is the reward a pass per step would give (up to the order of two float
+  additions: rsl-rl adds the time-out bootstrap γ·V to the stored reward first), in one pass instead
+  of one per step.
 * ``update``: the PPO update, then ``encoder_epochs × encoder_mini_batches`` encoder steps on the same
-  rollout, each followed by a dual step on λ (see :mod:`csd.objectives`). It returns the PPO losses and
-  the rollout's mean rewards; :meth:`SkillPPO.encoder_logs` reads the encoder update's means later, so
-  that on CUDA with ``overlap_updates`` the encoder update runs on its own stream beside the PPO update
-  and the next rollout, and the host never waits for it.
+  rollout, each followed by a dual step on λ (see :mod:`csd.objectives`).
 * ``save`` / ``load``: the encoder, its optimiser, λ and λ's optimiser travel with the checkpoint.
 
-A non-finite loss raises :class:`FloatingPointError` out of ``update`` (the PPO losses) or
-``encoder_logs`` (the encoder's and λ), which ``save`` calls first: poisoned weights are never
-checkpointed.
+A non-finite loss raises :class:`FloatingPointError` out of ``update``, before the runner could
+checkpoint the poisoned weights.
 
 Two learning paths with the same maths, chosen by ``fast_update`` (:class:`csd.config.PPOConfig`):
 
@@ -162,10 +157,6 @@ class SkillPPO(PPO):
         self._state_dim = state_dim
         # Device sums over an encoder update's mini-batches: _ENCODER_LOGS.
         self._encoder_sums = torch.zeros(len(_ENCODER_LOGS), device=device)
-        # The last encoder update's means and λ: a device tensor until encoder_logs() reads it.
-        self._encoder_results: torch.Tensor | dict[str, float] = {}
-        # Recorded on the encoder's stream after its last update; whatever reads φ or λ waits on it.
-        self._encoder_done: torch.cuda.Event | None = None
         self.stage_timer: StageTimer = untimed
         self.tf32_updates = tf32_updates
         self.fast_update_fallback = self._fast_path_obstacles() if fast_update else ["not asked for"]
@@ -233,15 +224,13 @@ class SkillPPO(PPO):
     def process_env_step(self, obs, rewards: torch.Tensor, dones: torch.Tensor, extras: dict) -> None:
         if "next_state" not in extras:
             raise KeyError("the env's extras lack 'next_state' (s_{t+1} before any reset), which the encoder needs")
-        next_state = extras["next_state"].to(self.device)
-        self.next_states[self.storage.step].copy_(next_state)
+        self.next_states[self.storage.step].copy_(extras["next_state"].to(self.device))
         self._reward_sums[1] += rewards.mean()
         super().process_env_step(obs, rewards, dones, extras)
 
     def compute_returns(self, obs) -> None:
         st = self.storage
         steps = st.step
-        self._await_encoder()
         with self.stage_timer("encoder_reward"):
             states = st.observations["state"][:steps].flatten(0, 1)
             skills = st.observations["skill"][:steps].flatten(0, 1)
@@ -256,6 +245,10 @@ class SkillPPO(PPO):
 
     def update(self) -> dict[str, float]:
         steps = self.storage.step
+        # Views of this rollout; the PPO update only rewinds the storage cursor, it does not overwrite them.
+        states = self.storage.observations["state"].flatten(0, 1)
+        skills = self.storage.observations["skill"].flatten(0, 1)
+        next_states = self.next_states.flatten(0, 1)
         finite = torch.isfinite(self.storage.rewards[:steps]).all().float().view(1)
         intrinsic, extrinsic_sum, rewards_finite = torch.cat((self._reward_sums, finite)).tolist()
         extrinsic = extrinsic_sum / max(steps, 1)
@@ -265,57 +258,39 @@ class SkillPPO(PPO):
                 "the rollout's rewards are not finite (the env's reward, extras['next_state'] or φ); "
                 "refusing to update (nothing was saved)"
             )
-        # The encoder's own copy of (s, s′, z): the next rollout overwrites the storage, and on its own
-        # stream the encoder update may still be running then.
-        obs = self.storage.observations
-        data = torch.cat((obs["state"].flatten(0, 1), self.next_states.flatten(0, 1), obs["skill"].flatten(0, 1)), dim=1)
         with _matmul_precision(self.tf32_updates):
             if self.fast_update:
-                loss_dict = self._update_fast(data)
+                loss_dict = self._update_fast(states, next_states, skills)
             else:
-                loss_dict = self._update_stock(data)
+                loss_dict = self._update_stock(states, next_states, skills)
         loss_dict["intrinsic_reward"], loss_dict["extrinsic_reward"] = intrinsic, extrinsic
         return loss_dict
 
-    def encoder_logs(self) -> dict[str, float]:
-        """The last update's encoder logs: the means of _ENCODER_LOGS over its mini-batches and λ after it,
-        read from the device on the first call after the update (the host waits for the encoder update
-        there, if it still runs). Raises :class:`FloatingPointError` where one is not finite."""
-        if isinstance(self._encoder_results, torch.Tensor):
-            self._await_encoder()
-            values = self._encoder_results.tolist()
-            self._encoder_results = self._encoder_logs(values[:-1], values[-1])
-        return dict(self._encoder_results)
-
-    def _await_encoder(self) -> None:
-        """Order the current stream after the last encoder update (a no-op unless it has its own stream)."""
-        if self._encoder_done is not None:
-            torch.cuda.current_stream(self.device).wait_event(self._encoder_done)
-
-    def _update_stock(self, data: torch.Tensor) -> dict[str, float]:
+    def _update_stock(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
         with self.stage_timer("ppo_update"):
             loss_dict = self._guard_policy_update(super().update)
         self._check_policy_losses(loss_dict)
         with self.stage_timer("encoder_update"):
-            self._encoder_results = self._update_encoder(data)
+            loss_dict |= self._update_encoder(states, next_states, skills)
         return loss_dict
 
-    def _update_fast(self, data: torch.Tensor) -> dict[str, float]:
-        policy = self._queue_updates_fast(data)
+    def _update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
+        policy, encoder = self._queue_updates_fast(states, next_states, skills)
         # rsl-rl's normaliser update makes ``torch.tensor(n, device=...)``, a blocking host→device copy
-        # (pytorch/pytorch#120996). After both updates are queued, the host waits there for the PPO
-        # update; before the encoder update, it would hold that update back until the PPO update had run.
+        # (pytorch/pytorch#120996). After both updates are queued, the host waits there for both; before
+        # the encoder update, it would hold that update back until the PPO update had run.
         self._finish_policy_update()
-        # The update's one host sync; it waits for the PPO update only.
-        values = torch.cat((policy, self._lr.view(1))).tolist()
+        # The update's one host sync.
+        values = torch.cat((policy, self._lr.view(1), encoder, self.lagrange.value.view(1))).tolist()
         loss_dict = dict(zip(("value", "surrogate", "entropy"), values[:3]))
         self.learning_rate = values[3]
         self._check_policy_losses(loss_dict)
-        return loss_dict
+        return loss_dict | self._encoder_logs(values[4:-1], values[-1])
 
-    def _queue_updates_fast(self, data: torch.Tensor) -> torch.Tensor:
-        """Both updates queued without a host sync; the mean (value, surrogate, entropy) losses as a device
-        tensor, and the encoder's results in ``_encoder_results``."""
+    def _queue_updates_fast(self, states: torch.Tensor, next_states: torch.Tensor,
+                            skills: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both updates queued without a host sync: the mean (value, surrogate, entropy) losses and the
+        means of _ENCODER_LOGS, as device tensors."""
         side = self._encoder_stream
         if side is not None:
             current = torch.cuda.current_stream(self.device)
@@ -325,19 +300,16 @@ class SkillPPO(PPO):
             policy = self._guard_policy_update(self._policy_update_fast)
         with self.stage_timer("encoder_update"):
             if side is None:
-                self._encoder_results = self._encoder_update_fast(data)
+                encoder = self._encoder_update_fast(states, next_states, skills)
             else:
                 # Queued after the PPO update on the host, so the random draws keep the stock path's order,
-                # but waiting on the GPU only for the rollout, not for the PPO update. Nothing on the
-                # current stream waits for it until φ, λ or the results are read (_await_encoder).
+                # but waiting on the GPU only for the rollout, not for the PPO update.
                 side.wait_event(rollout_ready)
-                data.record_stream(side)
                 with torch.cuda.stream(side):
-                    self._encoder_results = self._encoder_update_fast(data)
-                    self._encoder_done = torch.cuda.Event()
-                    self._encoder_done.record(side)
-                self._encoder_results.record_stream(current)
-        return policy
+                    encoder = self._encoder_update_fast(states, next_states, skills)
+                current.wait_stream(side)
+                encoder.record_stream(current)
+        return policy, encoder
 
     def _guard_policy_update(self, update: Callable[[], _T]) -> _T:
         try:
@@ -367,22 +339,25 @@ class SkillPPO(PPO):
         if not 1 <= m <= batch:
             raise ValueError(f"ObjectiveConfig.encoder_mini_batches must be in [1, {batch}], got {m}")
 
-    def _update_encoder(self, data: torch.Tensor) -> torch.Tensor:
+    def _update_encoder(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
         """The stock encoder update: :meth:`_encoder_step` run eagerly over the epochs."""
-        return self._encoder_epochs(data, lambda data, index: self._encoder_step(data[index]))
+        means = self._encoder_epochs(states, next_states, skills, lambda data, index: self._encoder_step(data[index]))
+        return self._encoder_logs(means.tolist(), self.lagrange.value.item())
 
-    def _encoder_epochs(self, data: torch.Tensor, step: Callable[[torch.Tensor, torch.Tensor], None]) -> torch.Tensor:
+    def _encoder_epochs(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor,
+                        step: Callable[[torch.Tensor, torch.Tensor], None]) -> torch.Tensor:
         """``encoder_epochs`` × ``encoder_mini_batches`` calls of ``step(data, index)`` on rows of (s, s′, z),
-        a fresh permutation per epoch; the means of _ENCODER_LOGS and λ after the update as a device tensor."""
+        a fresh permutation per epoch; the means of _ENCODER_LOGS as a device tensor."""
         cfg = self.objective_config
-        batch, m = data.shape[0], cfg.encoder_mini_batches
+        batch, m = states.shape[0], cfg.encoder_mini_batches
         self._check_encoder_mini_batches(batch)
+        data = torch.cat((states, next_states, skills), dim=1)
         self._encoder_sums.zero_()
         for _ in range(cfg.encoder_epochs):
             order = torch.randperm(batch, device=self.device)
             for i in range(m):
                 step(data, order[i * batch // m : (i + 1) * batch // m])
-        return torch.cat((self._encoder_sums / (cfg.encoder_epochs * m), self.lagrange.value.detach().view(1)))
+        return self._encoder_sums / (cfg.encoder_epochs * m)
 
     # ----------------------------------------------------------------------------------------------
     # The fast path (see csd.fast_update)
@@ -474,9 +449,9 @@ class SkillPPO(PPO):
         self.optimizer.step()
         self._policy_sums += torch.stack((value_loss, surrogate_loss, entropy_mean)).detach()
 
-    def _encoder_update_fast(self, data: torch.Tensor) -> torch.Tensor:
-        """:meth:`_update_encoder` without host syncs (and graphed on CUDA)."""
-        return self._encoder_epochs(data, self._encoder_minibatch)
+    def _encoder_update_fast(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> torch.Tensor:
+        """:meth:`_update_encoder` without host syncs (and graphed on CUDA); the means as a device tensor."""
+        return self._encoder_epochs(states, next_states, skills, self._encoder_minibatch)
 
     def _encoder_step(self, batch: torch.Tensor) -> None:
         """One encoder step and one dual step on rows of (s, s′, z); gradients and the mean constraint
@@ -530,9 +505,7 @@ class SkillPPO(PPO):
         self.encoder.eval()
 
     def save(self) -> dict:
-        """As PPO's, plus the encoder, λ and their optimisers; optimiser states in the stock Adam layout.
-        Raises :class:`FloatingPointError` first where the last encoder update's logs are not finite."""
-        self.encoder_logs()
+        """As PPO's, plus the encoder, λ and their optimisers; optimiser states in the stock Adam layout."""
         saved = super().save()
         saved["optimizer_state_dict"] = plain_optimizer_state(saved["optimizer_state_dict"])
         saved["encoder_state_dict"] = self.encoder.state_dict()
@@ -543,7 +516,6 @@ class SkillPPO(PPO):
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
         """As PPO's, plus ``load_cfg["encoder"]`` (encoder and λ; their optimisers with ``"optimizer"``)."""
-        self._await_encoder()
         load_iteration = super().load(loaded_dict, load_cfg, strict)
         if load_cfg is None or load_cfg.get("encoder"):
             self.encoder.load_state_dict(loaded_dict["encoder_state_dict"], strict=strict)

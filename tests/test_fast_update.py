@@ -10,7 +10,6 @@ graph per size.
 from __future__ import annotations
 
 import contextlib
-import copy
 import io
 import itertools
 import math
@@ -115,7 +114,7 @@ def _train(runners: dict[str, SkillRunner], monkeypatch, hooked: tuple[str, ...]
             _copy_rollout(first, runner)
         for name, runner in runners.items():
             monkeypatch.setattr(torch, "randperm", _FixedPermutations(ENVS * STEPS))
-            logs[name][0].append(runner.alg.update() | runner.alg.encoder_logs())
+            logs[name][0].append(runner.alg.update())
             monkeypatch.undo()
     return logs
 
@@ -329,44 +328,6 @@ def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedu
         alg = runners[name].alg
         assert math.isclose(float(graphed._lr), alg.learning_rate, rel_tol=1e-6), name
         assert math.isclose(float(graphed.lagrange.value), float(alg.lagrange.value), rel_tol=1e-5), name
-
-
-@pytest.mark.gpu
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="the encoder's own stream needs a CUDA device")
-def test_the_host_leaves_the_update_while_the_encoder_update_runs_and_the_next_returns_wait_for_it(monkeypatch):
-    """A second of sleep at the head of the encoder's stream: ``update`` returns before it ends, the next
-    rollout's intrinsic reward is φ's after the update, and ``encoder_logs`` waits for it."""
-    runner = _runner(_cfg("ours", "adaptive", 8e-3, fast=True), "cuda")
-    alg = runner.alg
-    for seed in range(2):  # the first update captures the graphs
-        _collect(runner, seed)
-        alg.update()
-        alg.encoder_logs()
-    assert alg.update_path.startswith("fast, graphed, overlapped")
-    torch.cuda.synchronize()
-    encoder_before = copy.deepcopy(alg.encoder)
-    queue = alg._encoder_update_fast
-
-    def slow(data):
-        torch.cuda._sleep(2_000_000_000)
-        return queue(data)
-
-    monkeypatch.setattr(alg, "_encoder_update_fast", slow)
-    _collect(runner, seed=2)
-    alg.update()
-    assert not alg._encoder_done.query()
-    _collect(runner, seed=3)
-    torch.cuda.synchronize()
-    st = alg.storage
-    s, z, s_next = (t.flatten(0, 1) for t in (st.observations["state"], st.observations["skill"], alg.next_states))
-    with torch.no_grad():
-        after = alg.objective.intrinsic_reward(alg.encoder.transition(s, s_next), z).mean()
-        before = alg.objective.intrinsic_reward(encoder_before.transition(s, s_next), z).mean()
-    # The update moves the mean reward far more than the tolerance below, so the check can tell them apart.
-    assert abs(float(after - before)) > 1e-4 * abs(float(after))
-    torch.testing.assert_close(alg._reward_sums[0], after, rtol=1e-6, atol=0.0)
-    assert all(math.isfinite(v) for v in alg.encoder_logs().values())
-
 
 
 @pytest.mark.gpu

@@ -63,39 +63,22 @@ def test_run_directory_holds_config_git_checkpoints_and_events(tmp_path):
     assert saved["iter"] == 3 and saved["csd"]["method"] == "ours"
 
 
-def test_every_iteration_logs_its_own_losses_once_the_encoders_are_read(tmp_path, monkeypatch):
-    """The runner holds an iteration's scalars until the next rollout (the encoder update may still run
-    then): every iteration still gets each of its scalars once, at its own step, the encoder's too."""
+def test_every_iteration_logs_its_losses_at_its_own_step(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from csd.ppo import SkillPPO
-
-    logged = []
-    encoder_logs = SkillPPO.encoder_logs
-
-    def recorded(alg):
-        out = encoder_logs(alg)
-        logged.append(out)
-        return out
-
-    monkeypatch.setattr(SkillPPO, "encoder_logs", recorded)
     run = train(_cfg(tmp_path / "run", iterations=3), env=_env())
     events = EventAccumulator(str(run))
     events.Reload()
     for key in ("Skill/encoder", "Skill/lambda", "Skill/intrinsic_reward", "Loss/surrogate", "Perf/steps_per_s"):
         assert [e.step for e in events.Scalars(key)] == [0, 1, 2], key
-    # Each update's own means (a checkpoint reads the same ones again).
-    reads = [out["encoder"] for out in logged]
-    updates = [v for i, v in enumerate(reads) if i == 0 or v != reads[i - 1]]
-    assert len(updates) == 3
-    np.testing.assert_allclose([e.value for e in events.Scalars("Skill/encoder")], updates, rtol=1e-6)
+    assert len({e.value for e in events.Scalars("Skill/intrinsic_reward")}) == 3
 
 
 def test_a_non_finite_encoder_update_raises_before_any_checkpoint(tmp_path, monkeypatch):
     from csd.ppo import _ENCODER_LOGS, SkillPPO
 
-    def poisoned(alg, data, step):
-        return torch.full((len(_ENCODER_LOGS) + 1,), float("nan"))
+    def poisoned(alg, states, next_states, skills, step):
+        return torch.full((len(_ENCODER_LOGS),), float("nan"))
 
     monkeypatch.setattr(SkillPPO, "_encoder_epochs", poisoned)
     cfg = dataclasses.replace(_cfg(tmp_path / "run"), save_interval=1)

@@ -24,9 +24,6 @@ worlds, with a :class:`train.runner.SkillRunner` (``train``):
   ``encoder_reward`` is the rollout's intrinsic reward inside ``compute_returns`` (``returns`` the rest
   of it), ``storage`` is ``process_env_step``; ``update_other`` is what ``update`` does outside the PPO
   and encoder updates (checks, the final read-back). Times are per iteration and per 50 Hz step.
-  With the encoder update on its own stream (``overlapped``), the runner's learning phase ends at the
-  PPO update's read-back, and the encoder update runs on beside the next rollout until that rollout's
-  intrinsic reward needs φ: its time is in neither phase alone, only in the iteration's.
 
 * per kernel of the update: torch's profiler over one more iteration's ``update`` (the PPO and encoder
   updates and what surrounds them), top kernels by device time on CUDA, those the mini-batch graphs

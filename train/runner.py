@@ -207,19 +207,6 @@ class SkillRunner(OnPolicyRunner):
         save_interval = self.cfg["save_interval"]
         bar = tqdm(total=end, initial=start, desc=self.train_config.objective.method, unit="it",
                    disable=self.gpu_global_rank != 0, dynamic_ncols=True)
-        # The last iteration's scalars, held until its encoder logs are read: that read waits for the
-        # encoder update, which may run on beside the next rollout (SkillPPO.encoder_logs).
-        held: tuple | None = None
-
-        def write_held() -> None:
-            nonlocal held
-            if held is not None:
-                it, loss_dict, *rest = held
-                held = None
-                loss_dict = loss_dict | self.alg.encoder_logs()
-                if writer is not None:
-                    self._write_scalars(writer, it, loss_dict, *rest)
-
         try:
             for it in range(start, end):
                 t0 = time.perf_counter()
@@ -247,8 +234,6 @@ class SkillRunner(OnPolicyRunner):
                     t1 = time.perf_counter()
                     with timer("returns"):
                         self.alg.compute_returns(obs)
-                with timer("episode_stats"):
-                    write_held()
                 with timer("update_other"):
                     loss_dict = self.alg.update()
                 collect_s, learn_s = t1 - t0, time.perf_counter() - t1
@@ -258,7 +243,8 @@ class SkillRunner(OnPolicyRunner):
                 with timer("episode_stats"):
                     episode_means = episodes.means()
                 sps = frames / (collect_s + learn_s)
-                held = (it, loss_dict, episode_means, sps, collect_s, learn_s)
+                if writer is not None:
+                    self._write_scalars(writer, it, loss_dict, episode_means, sps, collect_s, learn_s)
                 postfix = {"sps": f"{sps:.0f}", "r_int": f"{loss_dict['intrinsic_reward']:.3g}",
                            "r_ext": f"{loss_dict['extrinsic_reward']:.3g}"}
                 if "episode/distance_mean" in episode_means:
@@ -266,13 +252,10 @@ class SkillRunner(OnPolicyRunner):
                 bar.set_postfix(postfix, refresh=False)
                 bar.update(1)
                 if self.run_dir is not None and self.current_learning_iteration % save_interval == 0:
-                    write_held()
                     self.save(self.checkpoint_path(self.current_learning_iteration))
-            write_held()
             if self.run_dir is not None and self.current_learning_iteration % save_interval != 0:
                 self.save(self.checkpoint_path(self.current_learning_iteration))
         except KeyboardInterrupt:
-            write_held()
             if self.run_dir is not None:
                 path = self.checkpoint_path(self.current_learning_iteration)
                 self.save(path)
