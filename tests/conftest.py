@@ -1,5 +1,5 @@
 """Shared test fixtures: the repository root, the reference data directory, a quiet Warp, a 64-world
-ANYmal training runner and its rollout step."""
+ANYmal training runner and its rollout step, and a log of the torch ops a block dispatches."""
 
 from __future__ import annotations
 
@@ -8,10 +8,29 @@ from pathlib import Path
 
 import pytest
 import warp as wp
+from torch.utils._python_dispatch import TorchDispatchMode
 
 REPO = Path(__file__).resolve().parent.parent
 
 wp.config.quiet = True
+
+
+class _OpLog(TorchDispatchMode):
+    """``with _OpLog() as log:`` records in ``log.funcs`` every aten op the block dispatches, in order."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.funcs: list = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.funcs.append(func)
+        return func(*args, **(kwargs or {}))
+
+
+@pytest.fixture
+def op_log() -> type[_OpLog]:
+    """The op-recording dispatch mode (a class: one instance per ``with`` block)."""
+    return _OpLog
 
 
 @pytest.fixture(scope="session")

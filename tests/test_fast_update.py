@@ -17,7 +17,6 @@ import math
 import pytest
 import torch
 from rsl_rl.modules import MLP
-from torch.utils._python_dispatch import TorchDispatchMode
 
 from csd import config as C
 from csd.encoder import SkillEncoder
@@ -193,18 +192,8 @@ def test_adaptive_learning_rate_is_rsl_rls_rule():
     assert (got > lr).any() and (got < lr).any() and (got == lr).any()
 
 
-class _OpLog(TorchDispatchMode):
-    def __init__(self) -> None:
-        super().__init__()
-        self.ops: list[str] = []
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        self.ops.append(str(func.overloadpacket))
-        return func(*args, **(kwargs or {}))
-
-
 @pytest.mark.parametrize("activation, output, blocks", [("elu", 5, 1), ("relu", (2, 3), 1), ("relu", 4, 2)])
-def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(activation, output, blocks):
+def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(activation, output, blocks, op_log):
     torch.manual_seed(0)
     mlp = MLP(7, output, (33, 17), activation=activation).double()
     x = torch.randn(2 * 129, 7, dtype=torch.float64, requires_grad=True)
@@ -215,9 +204,10 @@ def test_mlp_forward_matches_the_mlp_and_takes_no_column_sum_in_its_backward(act
         x.grad = None
         y = forward(x)
         loss = (y * w).sum()
-        with _OpLog() as log:
+        with op_log() as log:
             loss.backward()
-        grads.append((y.detach(), x.grad.clone(), [p.grad.clone() for p in mlp.parameters()], log.ops))
+        ops = [str(f.overloadpacket) for f in log.funcs]
+        grads.append((y.detach(), x.grad.clone(), [p.grad.clone() for p in mlp.parameters()], ops))
     (want_y, want_x, want_p, stock_ops), (got_y, got_x, got_p, ops) = grads
     torch.testing.assert_close(got_y, want_y, rtol=1e-12, atol=0.0)
     torch.testing.assert_close(got_x, want_x, rtol=1e-12, atol=1e-12)

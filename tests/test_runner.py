@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 import torch
 import torch.multiprocessing as mp
-from torch.utils._python_dispatch import TorchDispatchMode
 
 from csd import config as C
 from csd.pointmass import PointMassEnv
@@ -217,38 +216,31 @@ def test_compute_returns_adds_the_intrinsic_reward_and_process_env_step_keeps_th
     torch.testing.assert_close(alg.storage.observations["state"][:3], torch.stack(states))
 
 
-class _ScalarReads(TorchDispatchMode):
-    """Records the ops that read a tensor's value back to the host (``.item()``, ``float()``, ``bool()``,
-    ``nonzero``): on a GPU each is a host sync."""
-
-    READS = (torch.ops.aten._local_scalar_dense.default, torch.ops.aten.is_nonzero.default,
-             torch.ops.aten.nonzero.default)
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.seen: list[str] = []
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        if func in self.READS:
-            self.seen.append(str(func))
-        return func(*args, **(kwargs or {}))
+# The ops that read a tensor's value back to the host (``.item()``, ``float()``, ``bool()``, ``nonzero``):
+# on a GPU each is a host sync.
+_SCALAR_READS = (torch.ops.aten._local_scalar_dense.default, torch.ops.aten.is_nonzero.default,
+                 torch.ops.aten.nonzero.default)
 
 
-def test_the_collection_step_reads_nothing_back_to_the_host(rollout_step):
+def _scalar_reads(log) -> list[str]:
+    return [str(f) for f in log.funcs if f in _SCALAR_READS]
+
+
+def test_the_collection_step_reads_nothing_back_to_the_host(rollout_step, op_log):
     """The CPU twin of the GPU test of the same step (which raises on every synchronising call): here the
     scalar reads that would be host syncs on a GPU, so CI catches one added to the rollout loop."""
     step, obs, stats = rollout_step("cpu")
     with torch.inference_mode():
         for _ in range(3):  # lazily built state outside the check, as in the GPU test
             obs = step(obs)
-        with _ScalarReads() as reads:
+        with op_log() as log:
             for _ in range(10):  # crosses an episode end: resets and episode logs included
                 obs = step(obs)
-    assert not reads.seen
+    assert not _scalar_reads(log)
     assert stats.means()
-    with _ScalarReads() as reads:  # the check sees a read where there is one
+    with op_log() as log:  # the check sees a read where there is one
         float(obs["policy"].sum())
-    assert reads.seen == ["aten._local_scalar_dense.default"]
+    assert _scalar_reads(log) == ["aten._local_scalar_dense.default"]
 
 
 def test_actions_are_drawn_from_the_policy_gaussian_without_torch_normal(tmp_path, monkeypatch):
