@@ -66,13 +66,29 @@ def _sync(device: str) -> None:
         torch.cuda.synchronize(device)
 
 
+@contextlib.contextmanager
+def _gc_held() -> Iterator[None]:
+    """Python's cyclic garbage collector held off for the block, as ``timeit`` does: a collection lands
+    in whichever step it falls in, and over the few steps of a CPU profile one can put tens of ms
+    inside a step but outside every stage of its split."""
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def _time(fn: Callable[[], None], steps: int, device: str) -> float:
     """Seconds per call of ``fn`` over ``steps`` calls."""
-    _sync(device)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        fn()
-    _sync(device)
+    with _gc_held():
+        _sync(device)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            fn()
+        _sync(device)
     return (time.perf_counter() - t0) / steps
 
 
@@ -393,7 +409,7 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
     kernel_n: dict[str, int] = defaultdict(int)
     if cuda:
         wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_KERNEL_BUILTIN)
-    with _clocked(clock, env):
+    with _clocked(clock, env), _gc_held():
         _sync(device)
         t_all = time.perf_counter()
         for _ in range(steps):
