@@ -1,0 +1,61 @@
+"""Checkpoints written by an earlier csd keep resuming and evaluating.
+
+``tests/data/*_model_*.pt`` were written at revision fec5e1b (before the layout, env-contract and
+evaluation-package redesign) by ``csd train --device cpu --num-envs 4 --iterations 1 --episode-length 20
+--num-steps-per-env 8 --actor-hidden 16 16 --critic-hidden 16 16 --encoder-hidden 16 16`` (ANYmal-C) and by
+``train`` on an 8-world, 12-step point mass (2 iterations of 8 steps, 16-unit networks). Never rewrite them:
+they stand for the runs users trained with that version.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from train.cli import main
+
+DATA = Path(__file__).resolve().parent / "data"
+
+
+def _resumed(run: Path, iterations: int) -> None:
+    assert (run / f"model_{iterations + 1}.pt").is_file()
+    record = json.loads((run / "resumes.json").read_text())[-1]
+    assert (record["from_iteration"], record["to_iteration"]) == (iterations, iterations + 1)
+
+
+def test_old_anymal_checkpoint_resumes(tmp_path):
+    shutil.copy(DATA / "anymal_model_1.pt", tmp_path / "model_1.pt")
+    assert main(["train", "--resume", str(tmp_path / "model_1.pt"), "--iterations", "2", "--device", "cpu"]) == 0
+    _resumed(tmp_path, 1)
+
+
+def test_old_pointmass_checkpoint_resumes(tmp_path):
+    from dataclasses import replace
+
+    from csd.pointmass import PointMassEnv
+    from train.runner import read_checkpoint, run_config, train
+
+    ck = tmp_path / "model_2.pt"
+    shutil.copy(DATA / "pointmass_model_2.pt", ck)
+    cfg = replace(run_config(read_checkpoint(ck), ck), iterations=3, run_dir=str(tmp_path))
+    train(cfg, resume=str(ck), env=PointMassEnv(8, episode_length=12))
+    _resumed(tmp_path, 2)
+
+
+def test_old_anymal_checkpoint_evaluates_goals(tmp_path):
+    out = tmp_path / "goal"
+    assert main(["eval", "goal", "--checkpoint", str(DATA / "anymal_model_1.pt"), "--device", "cpu",
+                 "--random-goals", "2", "--steps", "10", "--out", str(out)]) == 0
+    result = json.loads((out / "goal.json").read_text())
+    assert result["worlds"] == 2 and 0.0 <= result["summary"]["success_rate"] <= 1.0
+
+
+def test_old_pointmass_checkpoint_evaluates_coverage(tmp_path):
+    out = tmp_path / "coverage"
+    assert main(["eval", "coverage", "--checkpoint", str(DATA / "pointmass_model_2.pt"), "--device", "cpu",
+                 "--directions", "4", "--magnitudes", "2", "--out", str(out)]) == 0
+    result = json.loads((out / "coverage.json").read_text())
+    assert len(result["distance"]) == 8 and result["env"] == "pointmass"
