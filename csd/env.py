@@ -18,7 +18,6 @@ Nothing in the step reads device memory on the host.
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable
 
 import torch
 import warp as wp
@@ -26,14 +25,11 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from csd.config import EnvConfig, check_device
-from csd.objectives import skill_prior
 from csd.scene import Scene
+from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
-
-SkillHook = Callable[[torch.Tensor, torch.Tensor], None]
-
 
 class AnymalEnv(VecEnv):
     """N ANYmal-C worlds on flat ground, stepped at 50 Hz with a 400 Hz PD loop.
@@ -48,6 +44,10 @@ class AnymalEnv(VecEnv):
     refilled in place: the observations, rewards, dones and every tensor of ``extras``, ``"log"``
     included. A caller that keeps a value past the next step clones it.
     """
+
+    kind = "anymal"
+    position_field = "base_pos"
+    heading_field = "base_quat"
 
     def __init__(self, cfg: EnvConfig, skill_dim: int = 2, device: str = "cpu", seed: int = 0) -> None:
         self.cfg = cfg
@@ -191,6 +191,10 @@ class AnymalEnv(VecEnv):
         ]
 
     # ------------------------------------------------------------------------------------------
+
+    def settings(self) -> dict:
+        """Nothing beyond the run's config: its ``EnvConfig`` describes this env whole."""
+        return {}
 
     def set_skill_sampler(self, fn: SkillHook) -> None:
         """Install the hook that draws skills for reset worlds; it draws for every world now."""
@@ -356,9 +360,3 @@ class AnymalEnv(VecEnv):
             bufs["policy"], bufs["critic"], bufs["state"], self._projected_gravity, self._base_lin_vel,
             self._base_ang_vel,
         )
-
-
-def make_env(cfg, device: str) -> AnymalEnv:
-    """The ANYmal-C env of a training config (``csd.config.TrainConfig``), z as wide as the run's skill prior."""
-    width = skill_prior(cfg.skill, cfg.objective.method).width
-    return AnymalEnv(cfg.env, skill_dim=width, device=device, seed=cfg.seed)

@@ -13,13 +13,11 @@ It is small enough to train on a CPU in a minute, which is what the learning tes
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-SkillHook = Callable[[torch.Tensor, torch.Tensor], None]
+from csd.skills import SkillHook
 
 
 class PointMassEnv(VecEnv):
@@ -44,6 +42,10 @@ class PointMassEnv(VecEnv):
         state_velocity: append the velocity to the state (for encoders that read the velocity).
         device: torch device.
     """
+
+    kind = "pointmass"
+    position_field = "pos"
+    heading_field = None
 
     def __init__(
         self,
@@ -84,6 +86,11 @@ class PointMassEnv(VecEnv):
         self.episode_length_buf = torch.zeros(num_envs, dtype=torch.long, device=device)
         self.skill = torch.zeros(num_envs, skill_dim, device=device)
         self._skill_hook: SkillHook | None = None
+
+    def settings(self) -> dict:
+        """The constructor's arguments that a run's config does not give (it gives the world count, the episode
+        length and the width of z): what a checkpoint stores to rebuild this env."""
+        return {k: v for k, v in self.cfg.items() if k not in ("num_envs", "episode_length", "skill_dim")}
 
     def set_skill_sampler(self, fn: SkillHook) -> None:
         """Install the skill hook; it draws for every world now and for the reset worlds after each step."""

@@ -15,10 +15,15 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
+
+SkillHook = Callable[[torch.Tensor, torch.Tensor], None]
+"""An env's skill hook, ``hook(reset_mask, z)``: writes new skills into ``z`` (N, d) in place where
+``reset_mask`` (N,) bool is set (docs/ARCHITECTURE.md, the env contract)."""
 
 SKILL_DIMS = (2, 3)
 DISTRIBUTIONS = ("disc", "sphere", "normal", "categorical")

@@ -51,12 +51,12 @@ def anymal_runner():
 
     def make(device: str):
         from csd.config import EnvConfig, TrainConfig
-        from csd.env import make_env
+        from csd.envs import build_env
         from csd.skills import SkillSampler
         from train.runner import SkillRunner
 
         cfg = TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device=device)
-        env = make_env(cfg, device)
+        env = build_env(cfg, device)
         sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
         env.set_skill_sampler(sampler)
         return env, SkillRunner(env, cfg, None, device, sampler)

@@ -26,23 +26,15 @@ def _resumed(run: Path, iterations: int) -> None:
     assert (record["from_iteration"], record["to_iteration"]) == (iterations, iterations + 1)
 
 
-def test_old_anymal_checkpoint_resumes(tmp_path):
-    shutil.copy(DATA / "anymal_model_1.pt", tmp_path / "model_1.pt")
-    assert main(["train", "--resume", str(tmp_path / "model_1.pt"), "--iterations", "2", "--device", "cpu"]) == 0
-    _resumed(tmp_path, 1)
-
-
-def test_old_pointmass_checkpoint_resumes(tmp_path):
-    from dataclasses import replace
-
-    from csd.pointmass import PointMassEnv
-    from train.runner import read_checkpoint, run_config, train
-
-    ck = tmp_path / "model_2.pt"
-    shutil.copy(DATA / "pointmass_model_2.pt", ck)
-    cfg = replace(run_config(read_checkpoint(ck), ck), iterations=3, run_dir=str(tmp_path))
-    train(cfg, resume=str(ck), env=PointMassEnv(8, episode_length=12))
-    _resumed(tmp_path, 2)
+@pytest.mark.parametrize("name,iterations", [("anymal_model_1.pt", 1), ("pointmass_model_2.pt", 2)])
+def test_old_checkpoint_resumes_in_its_own_env(tmp_path, name, iterations):
+    ck = tmp_path / f"model_{iterations}.pt"
+    shutil.copy(DATA / name, ck)
+    assert main(["train", "--resume", str(ck), "--iterations", str(iterations + 1), "--device", "cpu"]) == 0
+    assert (tmp_path / f"model_{iterations + 1}.pt").is_file()
+    record = json.loads((tmp_path / "resumes.json").read_text())[-1]
+    assert (record["from_iteration"], record["to_iteration"], record["changed"]) == (
+        iterations, iterations + 1, {"iterations": [iterations, iterations + 1]})
 
 
 def test_old_anymal_checkpoint_evaluates_goals(tmp_path):

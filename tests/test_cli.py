@@ -45,7 +45,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     import torch
 
     from csd.config import TrainConfig, from_dict
-    from csd.env import make_env
+    from csd.envs import build_env
     from csd.skills import SkillSampler
     from train.runner import SkillRunner
 
@@ -58,7 +58,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     assert json.loads((run / "git.json").read_text())["revision"]
     ckpt = run / "model_2.pt"
     assert ckpt.is_file()
-    env = make_env(cfg, "cpu")
+    env = build_env(cfg, "cpu")
     runner = SkillRunner(env, cfg, None, "cpu", SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, "cpu"))
     runner.load(ckpt)
     assert runner.current_learning_iteration == 2
@@ -73,7 +73,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
 
 
 def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tmp_path, capsys, monkeypatch):
-    import csd.env
+    import train.runner
     from csd.config import check_device
 
     assert check_device("cpu") == "cpu"
@@ -87,7 +87,7 @@ def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tm
     assert not run_dir.exists()
     taken = tmp_path / "taken"
     taken.write_text("kept")
-    monkeypatch.setattr(csd.env, "make_env", lambda *a: pytest.fail("the env was built before the run directory was checked"))
+    monkeypatch.setattr(train.runner, "build_env", lambda *a: pytest.fail("the env was built before the run directory was checked"))
     assert main(["train", "--device", "cpu", "--iterations", "1", "--run-dir", str(taken / "run")]) == 2
     assert f"TrainConfig.run_dir: cannot create {taken / 'run'}: {taken} is not a folder" in capsys.readouterr().err
     assert taken.read_text() == "kept"

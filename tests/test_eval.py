@@ -233,12 +233,12 @@ def test_record_errors_name_the_flag(checkpoint, tmp_path, capsys, monkeypatch):
 
 @pytest.mark.slow
 def test_goal_on_anymal_with_recording(tmp_path):
-    from csd.env import make_env
+    from csd.envs import build_env
     from csd.skills import SkillSampler
     from train.runner import SkillRunner
 
     cfg = _tiny_config(tmp_path / "run", 2, skill_dim=3)
-    env = make_env(cfg, "cpu")
+    env = build_env(cfg, "cpu")
     sampler = SkillSampler(3, 5.0, 0, "cpu")
     env.set_skill_sampler(sampler)
     SkillRunner(env, cfg, tmp_path / "run", "cpu", sampler).save(tmp_path / "run" / "model_0.pt")

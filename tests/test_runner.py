@@ -52,16 +52,16 @@ def _env(skill_dim: int = 2) -> PointMassEnv:
 def point_mass_cli(monkeypatch):
     """`csd train` builds a point mass of its config's size (of class ``built.env_class``) instead of the ANYmal
     env; ``built`` lists the (num_envs, episode_length, skill_dim) of each env built."""
-    import csd.env
+    import train.runner
 
     built = []
 
-    def make_env(cfg, device):
+    def build_env(cfg, device, kind="anymal", settings=None):
         built.append((cfg.env.num_envs, cfg.env.episode_length, cfg.skill.skill_dim))
         return built.env_class(cfg.env.num_envs, episode_length=cfg.env.episode_length, skill_dim=cfg.skill.skill_dim)
 
     built = type("Built", (list,), {"env_class": PointMassEnv})()
-    monkeypatch.setattr(csd.env, "make_env", make_env)
+    monkeypatch.setattr(train.runner, "build_env", build_env)
     return built
 
 
@@ -78,7 +78,8 @@ def test_run_directory_holds_config_git_checkpoints_and_events(tmp_path):
     assert run == tmp_path / "run"
     assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_2.pt", "model_3.pt"]
     assert C.load(C.TrainConfig, run / "config.json") == dataclasses.replace(
-        _cfg(tmp_path / "run", iterations=3), env=variant_env(C.EnvConfig(), "full")
+        _cfg(tmp_path / "run", iterations=3),
+        env=variant_env(C.EnvConfig(num_envs=ENVS, episode_length=EPISODE), "full"),  # the size of the env it ran
     )
     git = json.loads((run / "git.json").read_text())
     assert set(git) == {"revision", "dirty"}

@@ -307,7 +307,7 @@ def _update_kernels(runner, learn_one: Callable[[], object], device: str, top: i
 def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 2, top: int = 15) -> TrainProfile:
     """Profile training ``cfg.env.num_envs`` worlds with ``cfg``'s method on ``device`` over ``iterations``
     iterations (after ``warmup`` iterations), then split ``iterations`` more iterations by stage."""
-    from csd.env import make_env
+    from csd.envs import build_env
     from csd.objectives import skill_prior
     from csd.skills import SkillSampler
     from train.runner import SkillRunner, variant_env
@@ -319,7 +319,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, warmup: int = 
         _reset_peak_memory(device)
     cfg = replace(cfg, env=variant_env(cfg.env, cfg.variant), device=device)
     torch.manual_seed(cfg.seed)
-    env = make_env(cfg, device)
+    env = build_env(cfg, device)
     sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), cfg.seed, env.device)
     env.set_skill_sampler(sampler)
     with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models; stdout carries the report

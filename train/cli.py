@@ -30,7 +30,8 @@ def _scene(args: argparse.Namespace) -> None:
 
 
 def _train(args: argparse.Namespace) -> None:
-    from train.runner import QUICK_CPU, read_checkpoint, run_config, train
+    from train.checkpoint import read_checkpoint, run_config
+    from train.runner import QUICK_CPU, train
 
     given = C.given_fields(C.TrainConfig, args)
     if args.config:

@@ -50,9 +50,10 @@ from csd.config import TrainConfig, check_device, existing_file, load, report_cp
 from csd.goal import GoalController
 from csd.objectives import objective_class, skill_prior
 from csd.skills import SkillPrior
-from train.runner import ITERATION_TAG, read_checkpoint, run_config
+from csd.envs import ANYMAL, build_env, policy_dt
+from train.checkpoint import env_of, read_checkpoint, run_config
+from train.runner import ITERATION_TAG
 
-ANYMAL, POINT_MASS = "anymal", "pointmass"
 CPU_MAX_WORLDS = 64
 """Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
 TRAJECTORIES = {"cuda": 1000, "cpu": CPU_MAX_WORLDS}
@@ -116,13 +117,15 @@ class LoadedRun:
 
     @property
     def position_columns(self) -> tuple[int, int]:
-        s = self.env.state_slices["base_pos" if self.kind == ANYMAL else "pos"]
+        s = self.env.state_slices[self.env.position_field]
         return s.start, s.stop
 
     @property
     def quat_columns(self) -> tuple[int, int] | None:
-        s = self.env.state_slices.get("base_quat")
-        return (s.start, s.stop) if s is not None else None
+        if self.env.heading_field is None:
+            return None
+        s = self.env.state_slices[self.env.heading_field]
+        return s.start, s.stop
 
     @property
     def policy_dim(self) -> int:
@@ -144,26 +147,6 @@ def resolve_device(device: str) -> str:
     return check_device(device, "--device")
 
 
-def policy_dt(loaded: dict, cfg: TrainConfig) -> float:
-    """[s] the policy step of a checkpoint's env, without building it."""
-    if env_kind(loaded) == ANYMAL:
-        return cfg.env.control.dt
-    return float(loaded["env_cfg"]["dt"])
-
-
-def env_kind(loaded: dict) -> str:
-    """``"pointmass"`` for a checkpoint of the point-mass env (it stores the env's settings), else ``"anymal"``."""
-    return POINT_MASS if isinstance(loaded.get("env_cfg"), dict) else ANYMAL
-
-
-def _point_mass_env(loaded: dict, cfg: TrainConfig, num_envs: int, episode_length: int, device: str) -> VecEnv:
-    from csd.pointmass import PointMassEnv
-
-    settings = {k: v for k, v in loaded["env_cfg"].items() if k not in ("num_envs", "episode_length")}
-    settings["skill_dim"] = skill_prior(cfg.skill, cfg.objective.method).width
-    return PointMassEnv(num_envs, episode_length=episode_length, device=device, **settings)
-
-
 def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None = None,
              episode_length: int | None = None) -> LoadedRun:
     """Build the env of a checkpoint's run (``num_envs`` worlds, episodes of ``episode_length`` steps; defaults:
@@ -181,13 +164,8 @@ def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None 
         raise ValueError(f"--num-envs and --steps must be > 0, got {n} and {length}")
     env_cfg = dataclasses.replace(cfg.env, num_envs=n, episode_length=length)
     cfg = dataclasses.replace(cfg, env=env_cfg, device=device)
-    kind = env_kind(loaded)
-    if kind == POINT_MASS:
-        env = _point_mass_env(loaded, cfg, n, length, device)
-    else:
-        from csd.env import make_env
-
-        env = make_env(cfg, device)
+    kind, settings = env_of(loaded)
+    env = build_env(cfg, device, kind, settings)
     env.set_skill_sampler(SkillWriter(torch.zeros(n, skill_prior(cfg.skill, cfg.objective.method).width, device=device)))
     # rsl-rl prints the networks when it builds them; evaluation output stays the results alone.
     with contextlib.redirect_stdout(io.StringIO()):
@@ -840,7 +818,7 @@ def format_table(table: dict[str, dict]) -> str:
 
 
 INFERENCE_KEYS = ("actor_state_dict", "encoder_state_dict", "lagrange_state_dict", "iter", "infos", "csd", "config",
-                  "env_cfg")
+                  "env", "env_cfg")
 """What ``csd eval`` reads of a checkpoint (the critic, optimiser and random states are for training only)."""
 
 
@@ -966,11 +944,11 @@ def _coverage(args: argparse.Namespace) -> None:
 
 def _goal(args: argparse.Namespace) -> None:
     loaded = read_checkpoint(args.checkpoint)
-    cfg, kind = run_config(loaded, args.checkpoint), env_kind(loaded)
+    cfg, (kind, settings) = run_config(loaded, args.checkpoint), env_of(loaded)
     require_latent_space(cfg, args.checkpoint)
     goals = goal_sets(cfg.skill.skill_dim, kind == ANYMAL, args.checkpoint, args.goals, args.sequence,
                       args.random_goals, args.sequence_length, args.ring, args.goal_distance, args.goal_extent, args.seed)
-    dt = policy_dt(loaded, cfg)
+    dt = policy_dt(cfg, kind, settings)
     steps_per_goal = max(1, round(args.goal_time / dt)) if args.goal_time else cfg.env.episode_length
     if args.steps:
         steps_per_goal = max(1, args.steps // goals.shape[1])

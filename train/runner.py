@@ -31,25 +31,22 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
-from csd.config import (EnvConfig, TrainConfig, check_device, differences, existing_file, flag, from_args,
-                        from_dict, report_cpu_defaults, to_dict, writable_folder)
+from csd.config import (EnvConfig, TrainConfig, check_device, differences, flag, from_args, report_cpu_defaults,
+                        to_dict, writable_folder)
 from csd.encoder import encoder_columns
+from csd.envs import ANYMAL, build_env
 from csd.objectives import skill_prior
 from csd.ppo import SkillPPO, rsl_rl_cfg
 from csd.skills import SkillSampler
 from csd.timing import StageTimer, untimed
+from train.checkpoint import SIGNATURE_DEFAULTS, env_of, read_checkpoint, run_config
 
 QUICK_CPU = {"env.num_envs": 16, "iterations": 10}
 """The quick CPU run of ``--device auto`` without CUDA: these fields, where they were not given."""
 RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "device", "run_dir")
 """The fields a resumed run may change (how long it runs, where, and how it checkpoints); the others are the run's."""
-TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",
-                 "lagrange_optimizer_state_dict")
-"""What a checkpoint needs beyond what ``csd eval`` reads to resume training."""
 ITERATION_TAG = "Perf/steps_per_s"
 """A TensorBoard scalar that every iteration logs."""
-SIGNATURE_DEFAULTS = {"prior": "paper", "encoder_input": "full", "lipschitz": "dual"}
-"""What a checkpoint whose signature predates these fields was trained with."""
 _REPO = Path(__file__).resolve().parents[1]
 
 
@@ -421,11 +418,9 @@ class SkillRunner(OnPolicyRunner):
             saved["rng"]["cuda"] = torch.cuda.get_rng_state(self.device)
         if self.skill_sampler is not None:
             saved["rng"]["skill_sampler"] = self.skill_sampler.state_dict()
+        saved["env"] = {"kind": self.env.kind, "settings": self.env.settings()}
         if hasattr(self.env, "state_dict"):
             saved["env_state"] = self.env.state_dict()
-        if isinstance(self.env.cfg, dict):
-            # A torch env (the point mass) describes itself by its settings; the ANYmal env's are in config.
-            saved["env_cfg"] = dict(self.env.cfg)
         # Serialised in memory first, so that a failed write is a plain OSError with its cause (torch's
         # own file writer reports a full disk as an internal position mismatch).
         data = io.BytesIO()
@@ -476,52 +471,6 @@ class SkillRunner(OnPolicyRunner):
 
 
 # --------------------------------------------------------------------------------------------------
-
-
-def _unreadable(path: Path, error: Exception) -> str:
-    """Why torch cannot read ``path``, in the words of what the file is."""
-    with path.open("rb") as f:
-        head = f.read(512)
-    if not head:
-        return "the file is empty"
-    if head.startswith(b"PK"):  # a zip archive: torch's own format
-        return "the file is truncated or damaged (a copy or a write that did not finish?)"
-    try:
-        head.decode("utf-8")
-        is_text = b"\0" not in head
-    except UnicodeDecodeError:
-        is_text = False
-    if is_text:
-        return "it is a text file, not a torch checkpoint"
-    return f"it is not a torch checkpoint ({type(error).__name__}: {error})"
-
-
-def read_checkpoint(path: str | Path, resumable: bool = False, map_location: str = "cpu") -> dict:
-    """The contents of a csd checkpoint, read without building anything; a file that is missing, not a torch
-    file, truncated, not csd's or (``resumable``) one training cannot continue from is refused by name."""
-    path = existing_file(path, "checkpoint")
-    try:
-        loaded = torch.load(path, weights_only=False, map_location=map_location)
-    except Exception as e:
-        raise ValueError(f"checkpoint {path} cannot be read: {_unreadable(path, e)}") from e
-    if not isinstance(loaded, dict) or "csd" not in loaded:
-        raise ValueError(f"{path} is not a csd checkpoint (it has no 'csd' signature)")
-    missing = [k for k in ("config", "actor_state_dict", "encoder_state_dict") if k not in loaded]
-    if missing:
-        raise ValueError(f"checkpoint {path} lacks {missing}; it was not written by csd's runner")
-    if resumable and any(k not in loaded for k in TRAINING_KEYS):
-        raise ValueError(f"checkpoint {path} is an inference-only file (as `csd eval export` writes): it has no "
-                         "critic or optimiser states, so training cannot resume from it; resume from the run's "
-                         "model_<k>.pt")
-    return loaded
-
-
-def run_config(loaded: dict, path: str | Path) -> TrainConfig:
-    """The run config stored in a checkpoint (fields it predates take their defaults)."""
-    try:
-        return from_dict(TrainConfig, loaded["config"], where=f"{path}:config")
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"checkpoint {path} has a run config this version cannot read: {e}") from e
 
 
 def _resolve_device(cfg: TrainConfig, local_rank: int, given: Collection[str] | None = None,
@@ -598,6 +547,10 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
     local_rank = int(os.getenv("LOCAL_RANK", "0")) if world_size > 1 else 0
     cfg, device = _resolve_device(cfg, local_rank, given, quick=resume is None)
     cfg = dataclasses.replace(cfg, env=variant_env(cfg.env, cfg.variant))
+    if env is not None:
+        # The config describes the run's env truthfully, so that its checkpoints rebuild that env.
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(
+            cfg.env, num_envs=env.num_envs, episode_length=int(env.max_episode_length)))
     loaded = None
     if resume is not None:
         loaded = read_checkpoint(resume, resumable=True, map_location=device)
@@ -613,9 +566,8 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
         writable_folder(run_dir, "TrainConfig.run_dir", create=False)
     torch.manual_seed(seed)
     if env is None:
-        from csd.env import make_env
-
-        env = make_env(dataclasses.replace(cfg, seed=seed), device)
+        kind, settings = env_of(loaded) if loaded is not None else (ANYMAL, {})
+        env = build_env(dataclasses.replace(cfg, seed=seed), device, kind, settings)
     sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), seed, env.device)
     env.set_skill_sampler(sampler)
     networks = io.StringIO()
