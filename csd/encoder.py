@@ -50,7 +50,6 @@ class _Columns(nn.Module):
             raise ValueError(f"{type(self).__name__}.state_dim must be > 0, got {state_dim}")
         if columns is not None and not 0 <= columns[0] < columns[1] <= state_dim:
             raise ValueError(f"{type(self).__name__}.columns {columns} lie outside the state's {state_dim} columns")
-        self.state_dim = state_dim
         self.columns = None if columns is None else (int(columns[0]), int(columns[1]))
         self.input_dim = state_dim if columns is None else columns[1] - columns[0]
 
@@ -80,7 +79,6 @@ class SkillEncoder(_Columns):
         super().__init__(state_dim, columns)
         if not hidden_dims:
             raise ValueError("SkillEncoder.hidden_dims must name at least one hidden layer")
-        self.skill_dim = skill_dim
         self.pair = pair
         self.mlp = MLP(self.input_dim * (2 if pair else 1), skill_dim, tuple(hidden_dims), activation="relu")
         if spectral:
@@ -128,7 +126,6 @@ class Discriminators(_Columns):
         super().__init__(state_dim, columns)
         if members < 1:
             raise ValueError(f"Discriminators.members must be >= 1, got {members}")
-        self.num_skills = num_skills
         self.members = nn.ModuleList(
             MLP(self.input_dim, num_skills, tuple(hidden_dims), activation="relu") for _ in range(members)
         )
@@ -155,7 +152,6 @@ class SuccessorFeatures(_Columns):
 
     def __init__(self, state_dim: int, num_skills: int, columns: tuple[int, int] | None = None) -> None:
         super().__init__(state_dim, columns)
-        self.num_skills = num_skills
         self.psi = nn.Parameter(torch.zeros(num_skills, self.input_dim), requires_grad=False)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:

@@ -20,12 +20,11 @@ is differentiable at Δφ = 0 (‖·‖ is not) with the same feasible set:
     L_φ       = mean_B[ ℓ(Δφ, z) − sg(λ)·c(s, s′) ]            (encoder step; λ is seen detached)
     L_λ       = log λ · mean_B[ sg(c(s, s′)) ]                  (dual step, on log λ, after each encoder step)
 
-∂L_λ/∂log λ = mean c: negative while the batch violates the constraint on average, so λ rises; once
-every transition satisfies it, c = ε > 0 and λ decays. The min(ε, ·) stops φ from being rewarded for
-slack beyond ε. λ is log-parameterised so it stays positive. Adam (the paper's optimiser) normalises
-the dual step, so log λ moves by about the learning rate per step whatever the size of mean c; after a
-stretch of violations, though, its second-moment memory (β₂ = 0.999, ~10³ steps) of those large
-gradients makes the decay on c = ε very slow, as in the METRA code.
+∂L_λ/∂log λ = mean c: λ rises while the batch violates the constraint on average and decays once every
+transition satisfies it (c = ε > 0); the min(ε, ·) stops φ from being rewarded for slack beyond ε, and
+log λ keeps λ positive. Adam (the paper's optimiser) moves log λ by about the learning rate per step
+whatever the size of mean c, but after a stretch of violations its second-moment memory (β₂ = 0.999)
+of those large gradients makes the decay on c = ε slow, as in the METRA code.
 
 With ``lipschitz="spectral"`` (Ours, LSD) φ is spectrally normalised instead (:class:`csd.encoder.SkillEncoder`),
 as the public LSD code does: the bound holds by construction, L_φ = mean ℓ, λ is not stepped, and c is
@@ -55,19 +54,18 @@ dominic    K one-hot                      features φ(s′) (raw columns),   φ(
 * ASE (Peng et al. 2022; nv-tlabs/ASE ``ase_agent.py``): the encoder is a von Mises–Fisher q(z | s, s′)
   with unit mean μ, log q = κ·μᵀz + const, so its log-likelihood is ∝ μᵀz. The encoder loss and the
   reward are those of ``_enc_loss`` (−μᵀz, no weight decay or gradient penalty: both are 0 in its
-  configs) and ``_calc_enc_rewards`` (clamped at 0, scale 1). ASE's policy-side diversity loss
-  (``_diversity_loss``) is left out: it is part of the low-level policy's imitation training, and the
-  paper's description of its ASE row names only the vMF objective without the latent-distance constraint.
+  configs) and ``_calc_enc_rewards`` (clamped at 0, scale 1). ASE's ``_diversity_loss`` is left out: it
+  belongs to the low-level policy's imitation training, and the paper's ASE row names only the vMF objective.
 * CASSI (Li et al. 2023) is DIAYN-style, log q(z | s) − log p(z) with p(z) = 1/K, with DISDAIN's
   (Strouse et al. 2021) bonus: the entropy of the ensemble's mean prediction q̄ minus the members' mean
   entropy, their disagreement, large on states the members have not learnt to agree on. The skill part is
   the members' mean log q, as in the public rsl-rl DIAYN/DISDAIN code (Cathomen 2025).
 * DOMiNiC (Cheng et al. 2024) on DOMiNO's (Zahavy et al. 2022) diversity: ψ_k is skill k's average
   feature, the diversity ½ Σ_k ‖ψ_k − ψ_j(k)‖² to the nearest other skill j(k), and its policy gradient
-  the reward φ(s′)ᵀ(ψ_k − ψ_j(k)). With ``diversity_l0`` > 0 the Van der Waals factor
-  f(ℓ) = 1 − (ℓ/l0)³ turns repulsion into attraction beyond l0; at 0, f = 1. The features are not
-  normalised (the paper's version), so skills gain by making them large. ψ moves once per encoder
-  mini-batch, by rate α towards the mean features each skill visited in it.
+  the reward φ(s′)ᵀ(ψ_k − ψ_j(k)). With ``diversity_l0`` > 0 the Van der Waals factor f(ℓ) = 1 − (ℓ/l0)³
+  turns repulsion into attraction beyond l0; at 0, f = 1. The features are not normalised (the paper's
+  version), so skills gain by making them large. ψ moves once per encoder mini-batch, by rate α towards
+  the mean features each skill visited in it.
 
 ``skill_error`` (logged) is e for Ours/LSD/METRA, 1 − μᵀz for ASE, and the fraction of transitions whose
 skill the method would not recognise: the ensemble's argmax for CASSI, the nearest ψ for DOMiNiC.
@@ -227,14 +225,23 @@ class METRA(LSD):
         return torch.ones(state.shape[0], dtype=state.dtype, device=state.device)
 
 
-class ASE(Objective):
+class _Unconstrained(Objective):
+    """A method of another family: its own prior always, no latent-distance constraint, no latent space; its
+    encoder reads s′ alone unless it says otherwise."""
+
+    own_prior = True
+    has_constraint = False
+    latent_space = False
+
+    def embed(self, encoder: nn.Module, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
+        return encoder(next_state)
+
+
+class ASE(_Unconstrained):
     """ASE's skill discovery: y = μ(s, s′), the unit mean of a vMF encoder on the transition."""
 
     name = "ase"
     native_prior = "sphere"
-    own_prior = True
-    has_constraint = False
-    latent_space = False
 
     def build_encoder(self, state_dim: int, width: int, skill: SkillConfig, columns: tuple[int, int] | None,
                       device: str | torch.device = "cpu") -> nn.Module:
@@ -253,21 +260,15 @@ class ASE(Objective):
         return 1.0 - (y * z).sum(dim=-1)
 
 
-class CASSI(Objective):
+class CASSI(_Unconstrained):
     """CASSI's skill discovery with DISDAIN: y = the M discriminators' logits of s′, float (M, B, K)."""
 
     name = "cassi"
     native_prior = "categorical"
-    own_prior = True
-    has_constraint = False
-    latent_space = False
 
     def build_encoder(self, state_dim: int, width: int, skill: SkillConfig, columns: tuple[int, int] | None,
                       device: str | torch.device = "cpu") -> nn.Module:
         return Discriminators(state_dim, width, self.cfg.ensemble_size, skill.encoder_hidden, columns).to(device)
-
-    def embed(self, encoder: nn.Module, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
-        return encoder(next_state)
 
     @staticmethod
     def _log_q(y: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -293,34 +294,20 @@ class CASSI(Objective):
         return (F.softmax(y, dim=-1).mean(dim=0).argmax(dim=-1) != z.argmax(dim=-1)).float()
 
 
-class DOMiNiC(Objective):
+class DOMiNiC(_Unconstrained):
     """DOMiNiC's diversity of successor features: y = φ(s′), the raw features, float (B, F)."""
 
     name = "dominic"
     native_prior = "categorical"
-    own_prior = True
-    has_constraint = False
-    latent_space = False
-
-    def __init__(self, cfg: ObjectiveConfig, episode_length: int) -> None:
-        super().__init__(cfg, episode_length)
-        self._psi: torch.Tensor | None = None
+    psi: torch.Tensor
+    """ψ, float (K, F): its encoder's (bound by :meth:`build_encoder`), written in place by :meth:`after_step` and
+    by loading a state dict."""
 
     def build_encoder(self, state_dim: int, width: int, skill: SkillConfig, columns: tuple[int, int] | None,
                       device: str | torch.device = "cpu") -> nn.Module:
         encoder = SuccessorFeatures(state_dim, width, columns).to(device)
-        # ψ is read by the rewards and written in place by after_step and by loading a state dict.
-        self._psi = encoder.psi
+        self.psi = encoder.psi
         return encoder
-
-    def embed(self, encoder: nn.Module, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
-        return encoder(next_state)
-
-    @property
-    def psi(self) -> torch.Tensor:
-        if self._psi is None:
-            raise RuntimeError("DOMiNiC reads the successor features of its encoder: call build_encoder first")
-        return self._psi
 
     @staticmethod
     def nearest(psi: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -349,8 +336,7 @@ class DOMiNiC(Objective):
 
     def after_step(self, encoder: nn.Module, y: torch.Tensor, z: torch.Tensor, reduce: Reduce) -> None:
         """ψ_k ← ψ_k + α·(mean of the batch's φ under skill k − ψ_k), for the skills the batch holds."""
-        sums = torch.cat((z.t() @ y, z.sum(dim=0)[:, None]), dim=1)
-        sums = reduce(sums)
+        sums = reduce(torch.cat((z.t() @ y, z.sum(dim=0)[:, None]), dim=1))
         count = sums[:, -1:]
         mean = sums[:, :-1] / count.clamp_min(1.0)
         with torch.no_grad():

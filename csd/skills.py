@@ -31,37 +31,9 @@ def _unit(x: torch.Tensor) -> torch.Tensor:
     return x / torch.linalg.norm(x, dim=1, keepdim=True).clamp_min(1e-12)
 
 
-def sample_skills(count: int, skill_dim: int, radius: float, generator: torch.Generator, device: str | torch.device,
-                  distribution: str = "disc") -> torch.Tensor:
-    """``count`` skills of ``distribution``; float32 (count, skill_dim), ``skill_dim`` the width of z
-    (K for ``categorical``). ``radius`` is R of the disc (the other distributions have none).
-
-    ``generator`` must live on ``device`` (torch draws on the generator's device).
-    """
-    if distribution not in DISTRIBUTIONS:
-        raise ValueError(f"unknown skill distribution {distribution!r}; known: {', '.join(DISTRIBUTIONS)}")
-    if distribution == "categorical":
-        if skill_dim < 2:
-            raise ValueError(f"a categorical skill_dim (the number of skills) must be >= 2, got {skill_dim}")
-        index = torch.randint(skill_dim, (count,), generator=generator, device=device)
-        return F.one_hot(index, skill_dim).float()
-    if skill_dim not in SKILL_DIMS:
-        raise ValueError(f"skill_dim must be one of {SKILL_DIMS}, got {skill_dim}")
-    if radius <= 0:
-        raise ValueError(f"skill radius must be > 0, got {radius}")
-    direction = torch.randn(count, skill_dim, generator=generator, device=device)
-    if distribution == "normal":
-        return direction
-    direction = _unit(direction)
-    if distribution == "sphere":
-        return direction
-    u = torch.rand(count, 1, generator=generator, device=device)
-    return direction * (radius * u.pow(1.0 / skill_dim))
-
-
 @dataclass(frozen=True)
 class SkillPrior:
-    """A run's p(z).
+    """A run's p(z), checked once here for every sampler of it.
 
     Attributes:
         distribution: one of :data:`DISTRIBUTIONS`.
@@ -74,12 +46,34 @@ class SkillPrior:
     width: int
     radius: float
 
+    def __post_init__(self) -> None:
+        if self.distribution not in DISTRIBUTIONS:
+            raise ValueError(f"SkillPrior.distribution: unknown {self.distribution!r}; known: {', '.join(DISTRIBUTIONS)}")
+        if self.discrete and self.width < 2:
+            raise ValueError(f"SkillPrior.width (the number of skills) must be >= 2, got {self.width}")
+        if not self.discrete and self.width not in SKILL_DIMS:
+            raise ValueError(f"SkillPrior.width (skill_dim) must be one of {SKILL_DIMS}, got {self.width}")
+        if self.radius <= 0:
+            raise ValueError(f"SkillPrior.radius must be > 0, got {self.radius}")
+
     @property
     def discrete(self) -> bool:
         return self.distribution == "categorical"
 
     def sample(self, count: int, generator: torch.Generator, device: str | torch.device) -> torch.Tensor:
-        return sample_skills(count, self.width, self.radius, generator, device, self.distribution)
+        """``count`` skills, float32 (count, width). ``generator`` must live on ``device`` (torch draws on the
+        generator's device)."""
+        if self.discrete:
+            index = torch.randint(self.width, (count,), generator=generator, device=device)
+            return F.one_hot(index, self.width).float()
+        direction = torch.randn(count, self.width, generator=generator, device=device)
+        if self.distribution == "normal":
+            return direction
+        direction = _unit(direction)
+        if self.distribution == "sphere":
+            return direction
+        u = torch.rand(count, 1, generator=generator, device=device)
+        return direction * (self.radius * u.pow(1.0 / self.width))
 
 
 class SkillSampler:
@@ -98,17 +92,7 @@ class SkillSampler:
 
     def __init__(self, skill_dim: int, radius: float, seed: int, device: str | torch.device,
                  distribution: str = "disc") -> None:
-        if distribution not in DISTRIBUTIONS:
-            raise ValueError(f"SkillSampler.distribution: unknown {distribution!r}; known: {', '.join(DISTRIBUTIONS)}")
-        if distribution == "categorical" and skill_dim < 2:
-            raise ValueError(f"SkillSampler.skill_dim (the number of skills) must be >= 2, got {skill_dim}")
-        if distribution != "categorical" and skill_dim not in SKILL_DIMS:
-            raise ValueError(f"SkillSampler.skill_dim must be one of {SKILL_DIMS}, got {skill_dim}")
-        if radius <= 0:
-            raise ValueError(f"SkillSampler.radius must be > 0, got {radius}")
-        self.skill_dim = skill_dim
-        self.radius = float(radius)
-        self.distribution = distribution
+        self.prior = SkillPrior(distribution, skill_dim, float(radius))
         self.device = torch.device(device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
@@ -120,12 +104,12 @@ class SkillSampler:
 
     def __call__(self, reset_mask: torch.Tensor, z: torch.Tensor) -> None:
         """Write new skills into ``z`` (float (N, d), in place) for the worlds where ``reset_mask`` (bool (N,)) is set."""
-        if z.ndim != 2 or z.shape[1] != self.skill_dim:
-            raise ValueError(f"skill buffer must have shape (N, {self.skill_dim}), got {tuple(z.shape)}")
+        width = self.prior.width
+        if z.ndim != 2 or z.shape[1] != width:
+            raise ValueError(f"skill buffer must have shape (N, {width}), got {tuple(z.shape)}")
         if reset_mask.shape != z.shape[:1]:
             raise ValueError(f"reset_mask must have shape ({z.shape[0]},), got {tuple(reset_mask.shape)}")
-        fresh = sample_skills(z.shape[0], self.skill_dim, self.radius, self.generator, self.device,
-                              self.distribution).to(z.dtype)
+        fresh = self.prior.sample(z.shape[0], self.generator, self.device).to(z.dtype)
         z.copy_(torch.where(reset_mask[:, None].to(torch.bool), fresh, z))
 
     def state_dict(self) -> dict:

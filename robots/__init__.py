@@ -1,10 +1,14 @@
-"""Robot descriptions as frozen data, and the registry that names them."""
+"""Robot descriptions as frozen data, the registry that names them, and where their authored USD lies."""
 
 from __future__ import annotations
 
-from robots.anymal_c import ANYMAL_C, Body, Collision, Foot, Joint, Robot
+from pathlib import Path
+
+from robots.anymal_c import ANYMAL_C, Body, Collision, Joint, Robot
 
 ROBOTS: dict[str, Robot] = {"anymal_c": ANYMAL_C}
+USD_DIR = Path(__file__).resolve().parent
+"""The folder of the committed USD authored from each robot's data."""
 
 
 def get_robot(name: str) -> Robot:
@@ -14,4 +18,9 @@ def get_robot(name: str) -> Robot:
     return ROBOTS[name]
 
 
-__all__ = ["ANYMAL_C", "ROBOTS", "Body", "Collision", "Foot", "Joint", "Robot", "get_robot"]
+def usd_files(name: str, folder: Path = USD_DIR) -> tuple[Path, Path]:
+    """The robot's USD and the scene USD that references it by that file name, in ``folder``."""
+    return folder / f"{name}.usda", folder / f"{name}_scene.usda"
+
+
+__all__ = ["ANYMAL_C", "ROBOTS", "USD_DIR", "Body", "Collision", "Joint", "Robot", "get_robot", "usd_files"]

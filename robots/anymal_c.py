@@ -72,16 +72,6 @@ class Joint:
 
 
 @dataclass(frozen=True)
-class Foot:
-    """A foot sphere: centre [m] in the frame of its shank body, radius [m]."""
-
-    leg: str
-    body: str
-    centre: Vec3
-    radius: float
-
-
-@dataclass(frozen=True)
 class Robot:
     """A legged robot: bodies (base first), joints, the canonical joint order and the nominal stance."""
 
@@ -97,31 +87,11 @@ class Robot:
     def base(self) -> Body:
         return self.bodies[0]
 
-    @property
-    def total_mass(self) -> float:
-        return sum(b.mass for b in self.bodies)
-
-    def body(self, name: str) -> Body:
-        for b in self.bodies:
-            if b.name == name:
-                return b
-        raise KeyError(f"robot {self.name!r} has no body {name!r}")
-
     def joint(self, name: str) -> Joint:
         for j in self.joints:
             if j.name == name:
                 return j
         raise KeyError(f"robot {self.name!r} has no joint {name!r}")
-
-    @property
-    def feet(self) -> tuple[Foot, ...]:
-        """The foot spheres (the only spheres of the model), in leg order."""
-        out = []
-        for leg in self.legs:
-            body = self.body(f"{leg}_SHANK")
-            (sphere,) = (c for c in body.collisions if c.kind == "sphere")
-            out.append(Foot(leg, body.name, sphere.pos, sphere.radius))
-        return tuple(out)
 
 
 BODIES: tuple[Body, ...] = (

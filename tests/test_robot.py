@@ -10,7 +10,7 @@ import pytest
 import warp as wp
 
 import newton
-from robots import ANYMAL_C, get_robot
+from robots import ANYMAL_C, USD_DIR, get_robot, usd_files
 from tools.usd_author import author, principal_inertia
 
 TOTAL_MASS = 52.13485
@@ -81,7 +81,7 @@ def fk(model: newton.Model, joints: dict[str, int], q_by_name: dict[str, float])
 
 
 def test_data_totals_and_registry():
-    assert ANYMAL_C.total_mass == pytest.approx(TOTAL_MASS, abs=1e-6)
+    assert sum(b.mass for b in ANYMAL_C.bodies) == pytest.approx(TOTAL_MASS, abs=1e-6)
     assert len(ANYMAL_C.bodies) == 13 and len(ANYMAL_C.joints) == 12
     assert ANYMAL_C.joint_order[:3] == ("LF_HAA", "LF_HFE", "LF_KFE") and ANYMAL_C.joint_order[3] == "RF_HAA"
     assert get_robot("anymal_c") is ANYMAL_C
@@ -101,9 +101,10 @@ def test_principal_axes_reproduce_tensor():
 
 def test_regenerated_usd_is_identical(tmp_path, repo_root):
     written = author("anymal_c", str(tmp_path))
-    assert [p.name for p in written] == ["anymal_c.usda", "anymal_c_scene.usda"]
+    assert written == list(usd_files("anymal_c", tmp_path))
+    assert USD_DIR == repo_root / "robots"
     for p in written:
-        assert p.read_text() == (repo_root / "robots" / p.name).read_text(), f"{p.name} differs from the committed file"
+        assert p.read_text() == (USD_DIR / p.name).read_text(), f"{p.name} differs from the committed file"
     with pytest.raises(ValueError, match="unknown robot"):
         author("nope", str(tmp_path))
 
@@ -125,9 +126,12 @@ def test_loaded_mass_properties(usd_model):
 def test_feet_at_nominal_stance(usd_model):
     model, bodies, joints = usd_model
     body_q = fk(model, joints, dict(zip(ANYMAL_C.joint_order, ANYMAL_C.nominal_q, strict=True)))
-    for foot in ANYMAL_C.feet:
-        centre = transform_matrix(body_q[bodies[foot.body]]) @ np.array([*foot.centre, 1.0])
-        np.testing.assert_allclose(centre[:3], FEET_NOMINAL[foot.leg], atol=1e-4, err_msg=foot.leg)
+    by_name = {b.name: b for b in ANYMAL_C.bodies}
+    for leg in ANYMAL_C.legs:
+        # The foot is the shank's one sphere, in the shank's frame.
+        (foot,) = (c for c in by_name[f"{leg}_SHANK"].collisions if c.kind == "sphere")
+        centre = transform_matrix(body_q[bodies[f"{leg}_SHANK"]]) @ np.array([*foot.pos, 1.0])
+        np.testing.assert_allclose(centre[:3], FEET_NOMINAL[leg], atol=1e-4, err_msg=leg)
 
 
 def test_fk_matches_urdf_import(usd_model, shared_dir):

@@ -1,4 +1,5 @@
-"""Skill sampling: uniform by area (disc) and by volume (ball), and the env hook."""
+"""Skill priors: uniform by area (disc) and by volume (ball), the unit sphere, the normal and one-hot skills;
+their checks, and the env hook."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from csd.skills import SkillSampler, sample_skills
+from csd.skills import SkillPrior, SkillSampler
 
 R = 50.0
 COUNT = 200_000
@@ -24,9 +25,9 @@ def _ks(samples: np.ndarray, cdf) -> float:
     return float(max(np.max(np.arange(1, n + 1) / n - f), np.max(f - np.arange(n) / n)))
 
 
-def _draw(skill_dim: int, seed: int = 0) -> np.ndarray:
+def _draw(skill_dim: int, seed: int = 0, distribution: str = "disc", count: int = COUNT) -> np.ndarray:
     g = torch.Generator().manual_seed(seed)
-    return sample_skills(COUNT, skill_dim, R, g, "cpu").numpy().astype(np.float64)
+    return SkillPrior(distribution, skill_dim, R).sample(count, g, "cpu").numpy().astype(np.float64)
 
 
 @pytest.mark.parametrize("skill_dim", [2, 3])
@@ -91,7 +92,19 @@ def test_skill_dim_outside_2_3_is_refused(skill_dim):
     with pytest.raises(ValueError, match="skill_dim"):
         SkillSampler(skill_dim, R, seed=0, device="cpu")
     with pytest.raises(ValueError, match="skill_dim"):
-        sample_skills(4, skill_dim, R, torch.Generator(), "cpu")
+        SkillPrior("sphere", skill_dim, 1.0)
+
+
+@pytest.mark.parametrize("prior, field", [
+    (("categorical", 1, 1.0), "width"), (("disc", 2, 0.0), "radius"), (("normal", 3, -1.0), "radius"),
+    (("beta", 2, 1.0), "distribution"),
+])
+def test_a_bad_prior_is_refused_by_its_field(prior, field):
+    with pytest.raises(ValueError, match=f"SkillPrior.{field}"):
+        SkillPrior(*prior)
+    distribution, width, radius = prior
+    with pytest.raises(ValueError, match=f"SkillPrior.{field}"):
+        SkillSampler(width, radius, seed=0, device="cpu", distribution=distribution)
 
 
 def test_wrong_buffer_shape_is_refused():
@@ -108,14 +121,14 @@ def test_sampler_runs_on_cuda():
 
 
 def test_native_metra_skills_are_unit_vectors_uniform_in_angle():
-    z = sample_skills(COUNT, 2, R, torch.Generator().manual_seed(5), "cpu", "sphere").numpy().astype(np.float64)
+    z = _draw(2, seed=5, distribution="sphere")
     np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, rtol=1e-6)
     angle = np.arctan2(z[:, 1], z[:, 0])
     assert _ks(angle, lambda x: (x + math.pi) / (2 * math.pi)) < KS_BOUND
 
 
 def test_native_lsd_skills_are_standard_normal():
-    z = sample_skills(COUNT, 3, R, torch.Generator().manual_seed(6), "cpu", "normal").numpy().astype(np.float64)
+    z = _draw(3, seed=6, distribution="normal")
     normal_cdf = np.vectorize(lambda x: 0.5 * (1 + math.erf(x / math.sqrt(2))))
     for column in z.T:
         assert _ks(column, normal_cdf) < KS_BOUND
@@ -125,18 +138,15 @@ def test_native_lsd_skills_are_standard_normal():
 
 
 def test_categorical_skills_are_one_hot_and_uniform():
-    z = sample_skills(60_000, 6, R, torch.Generator().manual_seed(7), "cpu", "categorical")
-    assert torch.equal(z.sum(1), torch.ones(60_000)) and set(z.unique().tolist()) == {0.0, 1.0}
-    frequency = z.mean(0).numpy()
+    z = _draw(6, seed=7, distribution="categorical", count=60_000)
+    assert np.array_equal(z.sum(1), np.ones(60_000)) and set(np.unique(z).tolist()) == {0.0, 1.0}
+    frequency = z.mean(0)
     # Binomial std of a frequency is √(p(1 − p)/n) ≈ 0.0015; 5 std either side.
     np.testing.assert_allclose(frequency, 1 / 6, atol=0.008)
 
 
 def test_sampler_of_a_prior_draws_that_prior():
-    from csd.skills import SkillPrior
-
+    prior = SkillPrior("categorical", 5, 1.0)
     z = torch.zeros(32, 5)
-    SkillSampler.of(SkillPrior("categorical", 5, 1.0), seed=0, device="cpu")(torch.ones(32, dtype=torch.bool), z)
-    assert torch.equal(z.sum(1), torch.ones(32))
-    with pytest.raises(ValueError, match="distribution"):
-        SkillSampler(2, R, seed=0, device="cpu", distribution="beta")
+    SkillSampler.of(prior, seed=0, device="cpu")(torch.ones(32, dtype=torch.bool), z)
+    assert torch.equal(z, prior.sample(32, torch.Generator().manual_seed(0), "cpu"))

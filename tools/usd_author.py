@@ -22,20 +22,11 @@ import newton_usd_schemas  # noqa: F401  (registers Newton's API schemas, so the
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdShade
 
-from robots import Body, Collision, Robot, get_robot
+from robots import USD_DIR, Body, Collision, Robot, get_robot, usd_files
 
-ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
 PHYSICS_HZ = 400
 GRAVITY = 9.81
 SPAWN_HEIGHT = 0.6
-
-
-def robot_usd_name(robot: str) -> str:
-    return f"{robot}.usda"
-
-
-def scene_usd_name(robot: str) -> str:
-    return f"{robot}_scene.usda"
 
 
 def principal_inertia(inertia: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -206,10 +197,9 @@ def author_scene_layer(robot: Robot, robot_file: str) -> Sdf.Layer:
 def author(robot: str = "anymal_c", out: str | None = None) -> list[Path]:
     """Write ``<robot>.usda`` and ``<robot>_scene.usda`` into ``out`` (default ``robots/``)."""
     description = get_robot(robot)
-    out_dir = Path(out) if out is not None else ROBOTS_DIR
+    out_dir = Path(out) if out is not None else USD_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
-    robot_path = out_dir / robot_usd_name(robot)
-    scene_path = out_dir / scene_usd_name(robot)
+    robot_path, scene_path = usd_files(robot, out_dir)
     # Keep each stage referenced while exporting: its root layer dies with it.
     robot_stage = author_robot_stage(description)
     robot_path.write_text(robot_stage.GetRootLayer().ExportToString())
