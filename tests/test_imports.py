@@ -1,0 +1,132 @@
+"""The import rules of docs/ARCHITECTURE.md, held over every module of the project's packages.
+
+Every ``import`` and ``from ... import`` statement counts, at module level or inside a function;
+relative imports are resolved against the importing module's package. The standard library is open to
+every package.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+import sys
+import tomllib
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+ANY = None
+"""Any third-party package may be imported."""
+
+RULES: dict[str, tuple[frozenset[str], frozenset[str] | None]] = {
+    # package: (the project's packages it may import besides itself, the third-party packages it may import)
+    "robots": (frozenset(), frozenset()),
+    "kernels": (frozenset(), frozenset({"warp"})),
+    "csd": (frozenset({"kernels", "robots"}), ANY),
+    "tools": (frozenset({"csd", "kernels", "robots"}), ANY),
+    "train": (frozenset({"csd", "kernels", "robots", "tools"}), ANY),
+}
+
+
+def _module(path: Path, root: Path) -> tuple[str, bool]:
+    """The dotted name of the module at ``path`` and whether it is a package (``__init__.py``)."""
+    parts = path.relative_to(root).with_suffix("").parts
+    is_package = parts[-1] == "__init__"
+    return ".".join(parts[:-1] if is_package else parts), is_package
+
+
+def _imports(tree: ast.AST, module: str, is_package: bool) -> Iterator[tuple[int, str]]:
+    """(line, absolute module name) of every import in ``tree``; ``""`` for a relative import that climbs
+    above the top-level package."""
+    package = module.split(".") if is_package else module.split(".")[:-1]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level == 0:
+                yield node.lineno, node.module or ""
+            elif node.level > len(package):
+                yield node.lineno, ""
+            else:
+                base = package[: len(package) - node.level + 1]
+                yield node.lineno, ".".join(base + ([node.module] if node.module else []))
+
+
+def violations(root: Path) -> list[str]:
+    """``"<file>:<line> imports <module>"`` for every import under ``root`` that :data:`RULES` forbids."""
+    found = []
+    for package, (project, third_party) in RULES.items():
+        for path in sorted((root / package).rglob("*.py")):
+            module, is_package = _module(path, root)
+            where = path.relative_to(root).as_posix()
+            for line, name in _imports(ast.parse(path.read_text(), str(path)), module, is_package):
+                top = name.split(".")[0]
+                if not top:
+                    allowed = False
+                elif top in RULES:
+                    allowed = top == package or top in project
+                elif top in sys.stdlib_module_names:
+                    allowed = True
+                else:
+                    allowed = third_party is ANY or top in third_party
+                if not allowed:
+                    found.append(f"{where}:{line} imports {name or 'above the top-level package'}")
+    return found
+
+
+def test_every_package_keeps_its_import_rules():
+    found = violations(REPO)
+    assert not found, "imports that docs/ARCHITECTURE.md forbids:\n" + "\n".join(found)
+
+
+def test_every_installed_package_has_a_rule():
+    find = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    assert {pattern.rstrip("*") for pattern in find["include"]} == set(RULES)
+
+
+def _documented() -> dict[str, tuple[frozenset[str], frozenset[str] | None]]:
+    """The rules as the package table of docs/ARCHITECTURE.md states them."""
+    rules = {}
+    for row in re.findall(r"^\| `(\w+)/` \| ([^|]*) \|", (REPO / "docs" / "ARCHITECTURE.md").read_text(), re.M):
+        package, cell = row
+        names = re.findall(r"`([^`]+)`", cell)
+        project = frozenset(n.rstrip("/") for n in names if n.endswith("/"))
+        third_party = ANY if "any third-party package" in cell else frozenset(n for n in names if not n.endswith("/"))
+        rules[package] = (project, third_party)
+    return rules
+
+
+def test_the_architecture_table_states_these_rules():
+    assert _documented() == RULES
+
+
+@pytest.mark.parametrize("path, source, expected", [
+    ("tools/probe.py", "def build():\n    from train.runner import SkillRunner\n",
+     "tools/probe.py:2 imports train.runner"),
+    ("csd/probe.py", "import torch\nimport tools.plots as plots\n", "csd/probe.py:2 imports tools.plots"),
+    ("kernels/probe.py", "import math\nimport warp as wp\nimport torch\n", "kernels/probe.py:3 imports torch"),
+    ("robots/probe.py", "from dataclasses import dataclass\nimport numpy as np\n", "robots/probe.py:2 imports numpy"),
+    ("robots/probe.py", "from kernels import layout\n", "robots/probe.py:1 imports kernels"),
+    ("train/eval/probe.py", "from ...csd import config\n", "train/eval/probe.py:1 imports above the top-level package"),
+])
+def test_a_planted_import_is_reported_by_file_line_and_module(tmp_path, path, source, expected):
+    (tmp_path / path).parent.mkdir(parents=True)
+    (tmp_path / path).write_text(source)
+    assert violations(tmp_path) == [expected]
+
+
+def test_relative_imports_resolve_to_their_package(tmp_path):
+    (tmp_path / "kernels" / "sub").mkdir(parents=True)
+    (tmp_path / "kernels" / "sub" / "__init__.py").write_text("from . import deep\nfrom .. import layout\n")
+    (tmp_path / "kernels" / "sub" / "deep.py").write_text("from ..layout import NUM_JOINTS\nfrom . import other\n")
+    (tmp_path / "train" / "eval").mkdir(parents=True)
+    (tmp_path / "train" / "eval" / "speed.py").write_text("from ..runner import train\nfrom .rollout import run\n")
+    assert violations(tmp_path) == []
+    # In tools/ the same relative import names tools' own runner, which is allowed, not train's.
+    (tmp_path / "tools" / "eval").mkdir(parents=True)
+    (tmp_path / "tools" / "eval" / "speed.py").write_text("from ..runner import train\n")
+    (tmp_path / "tools" / "runner.py").write_text("from train import runner\n")
+    assert violations(tmp_path) == ["tools/runner.py:1 imports train"]
