@@ -64,10 +64,9 @@ def _policy_width(checkpoint) -> int:
     return next(v.shape[1] for k, v in actor.items() if k.endswith("weight"))
 
 
-def test_compare_xy_draws_every_run_on_one_shared_scale(tmp_path):
+def test_compare_xy_draws_every_run_on_one_shared_scale(tmp_path, capsys):
     from csd import config as C
     from csd.pointmass import PointMassEnv
-    from train import evaluate as E
     from train.runner import train
 
     checkpoints = []
@@ -80,16 +79,23 @@ def test_compare_xy_draws_every_run_on_one_shared_scale(tmp_path):
                                             num_learning_epochs=1, num_mini_batches=1))
         train(cfg, env=PointMassEnv(4, episode_length=6, skill_dim=4 if method == "cassi" else 2))
         checkpoints.append(str(tmp_path / method / "model_1.pt"))
-    out = tmp_path / "compare"
-    result = E.compare(checkpoints, ["lsd", "cassi"], out, "cpu", 8, 6, 4, xy=True)
+
+    def compare(out: str, *extent: str) -> int:
+        return main(["eval", "compare", "--checkpoints", *checkpoints, "--labels", "lsd", "cassi", "--device", "cpu",
+                     "--num-envs", "8", "--steps", "6", "--trajectories", "4", "--xy", *extent,
+                     "--out", str(tmp_path / out)])
+
+    assert compare("compare") == 0
+    result = json.loads((tmp_path / "compare" / "compare.json").read_text())
     farthest = max(result["table"][label]["distance_max"] for label in ("lsd", "cassi"))
     # The shared scale, in whole metres, holds the farthest any run went from the origin, where every run starts.
     assert result["xy_extent"] >= farthest and result["xy_extent"] == int(result["xy_extent"])
-    assert (out / "compare_xy.png").is_file()
-    assert E.compare(checkpoints, ["lsd", "cassi"], tmp_path / "fixed", "cpu", 8, 6, 4, xy=True,
-                     xy_extent=7.5)["xy_extent"] == 7.5
-    with pytest.raises(ValueError, match="--xy-extent"):
-        E.compare(checkpoints, ["lsd", "cassi"], tmp_path / "bad", "cpu", 8, 6, 4, xy=True, xy_extent=0.0)
+    assert (tmp_path / "compare" / "compare_xy.png").is_file()
+    assert compare("fixed", "--xy-extent", "7.5") == 0
+    assert json.loads((tmp_path / "fixed" / "compare.json").read_text())["xy_extent"] == 7.5
+    capsys.readouterr()
+    assert compare("bad", "--xy-extent", "0") == 2
+    assert "--xy-extent" in capsys.readouterr().err
 
 
 def test_discrete_skills_get_one_colour_each():
