@@ -120,7 +120,7 @@ def test_stands_contacts_and_independent_worlds(scene):
     assert f.shape == (2, CONTACT_GROUPS)
     assert np.all(f[:, 13:17] > 20.0), f  # every foot carries weight
     assert np.all(f[:, 0] == 0.0), f  # the base does not touch
-    weight = ANYMAL_C.total_mass * 9.81
+    weight = sum(b.mass for b in ANYMAL_C.bodies) * 9.81
     np.testing.assert_allclose(f.sum(axis=1), weight, rtol=0.1)
 
     # Reset both worlds to the start, then kick world 1: world 0 must replay its own trajectory.
