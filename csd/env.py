@@ -24,7 +24,8 @@ import warp as wp
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from csd.config import EnvConfig, check_device
+from csd.checks import check_device
+from csd.config import EnvConfig
 from csd.scene import Scene
 from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed

@@ -101,11 +101,10 @@ class SkillPPO(PPO):
         actor, critic, storage: as for :class:`rsl_rl.algorithms.PPO` (built by ``construct_algorithm``).
         skill_cfg: ``{"skill": SkillConfig dict, "objective": ObjectiveConfig dict, "episode_length": N}``
             (see :func:`rsl_rl_cfg`).
-        fast_update: take the fast learning path where it applies (see the module docstring).
-        cuda_graphs: on the fast path on CUDA, replay each mini-batch step as a CUDA graph.
-        overlap_updates: with ``cuda_graphs``, run the encoder update on a second CUDA stream while the
-            PPO update runs (the two read the rollout and write disjoint state; the host queues both
-            updates' replays in well under their GPU time, so they can share the GPU).
+        fast_update: take the fast learning path where it applies (see the module docstring). On CUDA
+            its mini-batch steps replay as CUDA graphs, and the encoder update runs on a second CUDA
+            stream while the PPO update runs (the two read the rollout and write disjoint state; the host
+            queues both updates' replays in well under their GPU time, so they can share the GPU).
         tf32_updates: run the PPO and encoder updates' FP32 matmuls on TF32 tensor cores, as Orbit's and
             Isaac Lab's rsl-rl training scripts do for the whole process (rsl-rl alone keeps torch's
             FP32); the rollout's forward passes stay FP32. CUDA only: elsewhere it changes nothing.
@@ -126,8 +125,6 @@ class SkillPPO(PPO):
         storage: RolloutStorage,
         skill_cfg: dict,
         fast_update: bool = True,
-        cuda_graphs: bool = True,
-        overlap_updates: bool = True,
         tf32_updates: bool = True,
         device: str = "cpu",
         multi_gpu_cfg: dict | None = None,
@@ -170,9 +167,9 @@ class SkillPPO(PPO):
         # The encoder update's own stream (None: after the PPO update, on the current stream).
         self._encoder_stream: torch.cuda.Stream | None = None
         if self.fast_update:
-            graph = cuda_graphs and torch.device(device).type == "cuda"
+            graph = torch.device(device).type == "cuda"
             self._init_fast_path(state_dim, graph)
-            if graph and self.objective.graphable and overlap_updates:
+            if graph and self.objective.graphable:
                 self._encoder_stream = torch.cuda.Stream(device=device)
 
     def _fast_path_obstacles(self) -> list[str]:
@@ -586,8 +583,6 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int
             "schedule": p.schedule,
             "desired_kl": p.desired_kl,
             "fast_update": p.fast_update,
-            "cuda_graphs": p.cuda_graphs,
-            "overlap_updates": p.overlap_updates,
             "tf32_updates": p.tf32_updates,
             "skill_cfg": {"skill": to_dict(cfg.skill), "objective": to_dict(cfg.objective), "episode_length": episode_length,
                           "encoder_columns": None if encoder_columns is None else list(encoder_columns)},

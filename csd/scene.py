@@ -24,7 +24,8 @@ import numpy as np
 import warp as wp
 
 import newton
-from csd.config import SceneConfig, existing_file
+from csd.checks import existing_file
+from csd.config import SceneConfig
 from robots import Robot, get_robot
 
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"

@@ -74,7 +74,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
 
 def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tmp_path, capsys, monkeypatch):
     import train.runner
-    from csd.config import check_device
+    from csd.checks import check_device
 
     assert check_device("cpu") == "cpu"
     beyond = f"cuda:{torch.cuda.device_count()}"  # one past the last CUDA device, or the first where none

@@ -174,3 +174,19 @@ def _owned_leaves(cls, prefix: tuple[str, ...] = ()):
             yield from _owned_leaves(hints[f.name], (*prefix, f.name))
         else:
             yield (*prefix, f.name), f, cls.__name__
+
+
+def test_retired_fields_of_older_configs_are_read_and_dropped(tmp_path):
+    """config.json files and checkpoints of an earlier csd carry ppo.cuda_graphs and ppo.overlap_updates,
+    folded into fast_update since; anywhere else, or as a flag, they are unknown."""
+    cfg = C.TrainConfig(iterations=5)
+    data = C.to_dict(cfg)
+    data["ppo"] |= {"cuda_graphs": False, "overlap_updates": True}
+    old = tmp_path / "config.json"
+    old.write_text(json.dumps(data))
+    assert C.load(C.TrainConfig, old) == cfg
+    assert "cuda_graphs" not in C.to_dict(C.load(C.TrainConfig, old))["ppo"]
+    with pytest.raises(ValueError, match=r"TrainConfig\.env: unknown key\(s\) \['cuda_graphs'\]"):
+        C.from_dict(C.TrainConfig, {"env": {"cuda_graphs": True}})
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--no-cuda-graphs"])

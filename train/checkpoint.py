@@ -12,7 +12,8 @@ from pathlib import Path
 
 import torch
 
-from csd.config import TrainConfig, existing_file, from_dict
+from csd.checks import existing_file
+from csd.config import TrainConfig, from_dict
 from csd.envs import ANYMAL, POINT_MASS
 
 TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",

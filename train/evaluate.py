@@ -46,7 +46,8 @@ from torch import nn
 from tqdm import tqdm
 
 from csd import metrics
-from csd.config import TrainConfig, check_device, existing_file, load, report_cpu_defaults, writable_folder
+from csd.checks import check_device, existing_file, writable_folder
+from csd.config import TrainConfig, load, report_cpu_defaults
 from csd.goal import GoalController
 from csd.objectives import objective_class, skill_prior
 from csd.skills import SkillPrior

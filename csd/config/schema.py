@@ -1,35 +1,24 @@
-"""Typed, frozen configuration for every part of csd, and the command line generated from it.
+"""The configuration dataclasses: typed, frozen, each validating itself.
 
-Every leaf field becomes one kebab-case flag named after the field alone (``num_envs`` →
-``--num-envs``), so leaf names are unique across the whole tree; :func:`add_arguments` refuses a
-collision. The ``help`` metadata of a field is its ``--help`` text. Each dataclass validates itself in
-``__post_init__`` (every field's type and choices against its annotation, then the ranges) and names
-the offending field in its error; a config file's errors also name the file.
+Each dataclass checks in ``__post_init__`` every field's type and choices against its annotation, then
+the ranges, and names the offending field in its error. Leaf names are unique across the whole tree,
+since each becomes one flag (:mod:`csd.config.flags`).
 
 Physical quantities are SI (m, s, rad, N·m) unless a name says otherwise.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
-import os
-import sys
-import types
 import typing
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal, get_args, get_origin
-
-import torch
 
 from kernels.rewards import TERMS
 
 Method = Literal["ours", "lsd", "metra", "ase", "cassi", "dominic"]
 Variant = Literal["full", "intrinsic-only", "termination", "contact-avoidance"]
 METHODS: tuple[str, ...] = get_args(Method)
-VARIANTS: tuple[str, ...] = get_args(Variant)
 
 
 def opt(default: Any, help: str) -> Any:
@@ -314,11 +303,9 @@ class PPOConfig:
     max_grad_norm: float = opt(1.0, "gradient clip")
     fast_update: bool = opt(
         True,
-        "PPO and encoder updates without host syncs in the epoch loop (same maths; multi-GPU uses the stock path)",
-    )
-    cuda_graphs: bool = opt(True, "replay each fast-update mini-batch step as a CUDA graph (CUDA only)")
-    overlap_updates: bool = opt(
-        True, "with CUDA graphs, run the encoder update on a second CUDA stream beside the PPO update (same maths)"
+        "PPO and encoder updates without host syncs in the epoch loop; on CUDA each mini-batch step replays as a "
+        "CUDA graph and the encoder update runs on a second stream beside the PPO update (same maths; multi-GPU "
+        "uses the stock path)",
     )
     tf32_updates: bool = opt(
         True,
@@ -377,187 +364,3 @@ class TrainConfig:
         _require(self.save_interval > 0, c, "save_interval", "must be > 0")
         _require(self.max_minutes >= 0, c, "max_minutes", f"must be >= 0, got {self.max_minutes}")
         _require(self.keep_checkpoints >= 0, c, "keep_checkpoints", f"must be >= 0, got {self.keep_checkpoints}")
-
-
-# --------------------------------------------------------------------------------------------------
-# Dictionaries, files and the command line
-
-
-def to_dict(cfg: Any) -> dict:
-    """Nested plain-JSON dictionary of a config (tuples become lists)."""
-    return json.loads(json.dumps(dataclasses.asdict(cfg)))
-
-
-def from_dict(cls: type, data: dict, where: str = "") -> Any:
-    """Build ``cls`` from a nested dictionary, rejecting unknown keys by name (and values of the wrong
-    type, see :func:`_check_fields`); integers are accepted where a float belongs."""
-    if not isinstance(data, dict):
-        raise ValueError(f"{where or cls.__name__}: must be a JSON object of {cls.__name__} fields, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(data) - names
-    if unknown:
-        raise ValueError(f"{where or cls.__name__}: unknown key(s) {sorted(unknown)}")
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name not in data:
-            continue
-        value, hint = data[f.name], hints[f.name]
-        if dataclasses.is_dataclass(hint):
-            kwargs[f.name] = from_dict(hint, value, f"{where or cls.__name__}.{f.name}")
-        elif get_origin(hint) is tuple and isinstance(value, list):
-            kwargs[f.name] = tuple(value)  # anything else is left to _check_fields to refuse
-        else:
-            kwargs[f.name] = value
-    return cls(**kwargs)
-
-
-def load(cls: type, path: str | Path) -> Any:
-    """Read a JSON config file (the ``config.json`` a run writes is one)."""
-    p = existing_file(path, "config file")
-    try:
-        data = json.loads(p.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"config file {p} is not valid JSON: {e}") from e
-    try:
-        return from_dict(cls, data, where=str(p))
-    except ValueError as e:
-        if str(e).startswith(str(p)):  # unknown keys are reported under the file's name already
-            raise
-        raise ValueError(f"{p}: {e}") from e
-
-
-def existing_file(path: str | Path, what: str) -> Path:
-    """``path`` if it is a file, else a FileNotFoundError that says what was looked for and where."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} not found: {path}")
-    return path
-
-
-def writable_folder(folder: str | Path, name: str, create: bool = True) -> Path:
-    """``folder``, created if missing, once it is known to be writable; else a ValueError naming ``name``
-    (the flag or field it came from). Called before a command's work, so no result is lost to its output.
-    ``create=False`` checks the same without creating anything (for a check made before a step that may
-    still fail, so no empty folder is left behind)."""
-    folder = Path(folder)
-    if not create:
-        probe = folder
-        while not probe.exists() and probe != probe.parent:
-            probe = probe.parent
-        if probe.is_dir() and os.access(probe, os.W_OK | os.X_OK):
-            return folder
-        reason = "not a folder" if probe.exists() and not probe.is_dir() else "not writable"
-        raise ValueError(f"{name}: cannot create {folder}: {probe} is {reason}")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ValueError(f"{name}: cannot create {folder}: {e.strerror or e}") from e
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise ValueError(f"{name}: {folder} is not writable")
-    return folder
-
-
-def check_device(device: str, name: str = "device") -> str:
-    """``device`` if it is the CPU or a CUDA device that torch sees here, else a ValueError that names
-    ``name`` (the field or flag it came from) and says what this machine has. Checked before any work,
-    so that a wrong flag fails at once, with its name, instead of deep inside Warp or torch."""
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError):
-        dev = None
-    if dev is None or dev.type not in ("cpu", "cuda"):
-        raise ValueError(f"{name}: {device!r} is not a device (cpu, cuda or cuda:N)")
-    if dev.type == "cuda":
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise ValueError(f"{name}: {device!r} asked for, but this torch ({torch.__version__}) sees no CUDA device")
-        if dev.index is not None and dev.index >= count:
-            have = "one CUDA device, cuda:0" if count == 1 else f"{count} CUDA devices, cuda:0 to cuda:{count - 1}"
-            raise ValueError(f"{name}: {device!r} asked for, but this machine has {have}")
-    return device
-
-
-def _leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:
-    hints = typing.get_type_hints(cls)
-    out = []
-    for f in dataclasses.fields(cls):
-        hint = hints[f.name]
-        if dataclasses.is_dataclass(hint):
-            out += _leaves(hint, prefix + (f.name,))
-        else:
-            out.append((prefix + (f.name,), f, hint))
-    return out
-
-
-def flag(name: str) -> str:
-    return "--" + name.replace("_", "-")
-
-
-def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
-    """One flag per leaf field of ``cls``; defaults are left unset so a ``--config`` file can supply them."""
-    seen: dict[str, tuple[str, ...]] = {}
-    for path, f, hint in _leaves(cls):
-        name = path[-1]
-        if name in seen:
-            raise TypeError(f"config leaf {'.'.join(path)} collides with {'.'.join(seen[name])}")
-        seen[name] = path
-        default = f.default if f.default is not dataclasses.MISSING else None
-        kw: dict[str, Any] = {"dest": "__".join(path), "default": argparse.SUPPRESS}
-        text = f.metadata.get("help", "")
-        kw["help"] = f"{text} (default: {default})" if text else f"(default: {default})"
-        origin = get_origin(hint)
-        if hint is bool:
-            kw["action"] = argparse.BooleanOptionalAction
-        elif origin is Literal:
-            kw["choices"] = get_args(hint)
-        elif origin is tuple:
-            kw["nargs"] = "+"
-            kw["type"] = get_args(hint)[0]
-        elif origin in (types.UnionType, typing.Union):
-            kw["type"] = next(a for a in get_args(hint) if a is not type(None))
-        else:
-            kw["type"] = hint
-        parser.add_argument(flag(name), **kw)
-
-
-def from_args(cls: type, args: argparse.Namespace, base: Any | None = None) -> Any:
-    """Apply the flags that were given on top of ``base`` (or the defaults)."""
-    data = to_dict(base if base is not None else cls())
-    dests = {"__".join(path) for path, _, _ in _leaves(cls)}
-    for key, value in vars(args).items():
-        if key not in dests:
-            continue
-        node = data
-        *parents, leaf = key.split("__")
-        for p in parents:
-            node = node[p]
-        node[leaf] = list(value) if isinstance(value, (list, tuple)) else value
-    return from_dict(cls, data)
-
-
-def given_fields(cls: type, args: argparse.Namespace) -> set[str]:
-    """The dotted paths (``env.num_envs``) of the leaf fields of ``cls`` whose flags were given in ``args``
-    (the flags have no argparse default, so a flag that was not given is absent)."""
-    dests = {"__".join(path) for path, _, _ in _leaves(cls)}
-    return {key.replace("__", ".") for key in vars(args) if key in dests}
-
-
-def differences(a: Any, b: Any) -> list[tuple[str, Any, Any]]:
-    """``(dotted path, a's value, b's value)`` of every leaf field where configs ``a`` and ``b`` (of one class) differ."""
-    da, db = to_dict(a), to_dict(b)
-    out = []
-    for path, _, _ in _leaves(type(a)):
-        va, vb = da, db
-        for name in path:
-            va, vb = va[name], vb[name]
-        if va != vb:
-            out.append((".".join(path), va, vb))
-    return out
-
-
-def report_cpu_defaults(what: str, applied: dict[str, Any]) -> None:
-    """Say on stderr which CPU-sized defaults ``applied`` ({flag: value}) ``what`` runs with."""
-    if applied:
-        values = ", ".join(f"{k} {' '.join(map(str, v)) if isinstance(v, (list, tuple)) else v}" for k, v in applied.items())
-        print(f"{what}: CPU-sized defaults {values} (a flag given on the command line is kept)", file=sys.stderr)

@@ -1,0 +1,77 @@
+"""The command line generated from the config dataclasses.
+
+Every leaf field becomes one kebab-case flag named after the field alone (``num_envs`` →
+``--num-envs``), so leaf names are unique across the whole tree; :func:`add_arguments` refuses a
+collision. The ``help`` metadata of a field is its ``--help`` text.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import types
+import typing
+from typing import Any, Literal, get_args, get_origin
+
+from csd.config.serial import from_dict, leaves, to_dict
+
+
+def flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One flag per leaf field of ``cls``; defaults are left unset so a ``--config`` file can supply them."""
+    seen: dict[str, tuple[str, ...]] = {}
+    for path, f, hint in leaves(cls):
+        name = path[-1]
+        if name in seen:
+            raise TypeError(f"config leaf {'.'.join(path)} collides with {'.'.join(seen[name])}")
+        seen[name] = path
+        default = f.default if f.default is not dataclasses.MISSING else None
+        kw: dict[str, Any] = {"dest": "__".join(path), "default": argparse.SUPPRESS}
+        text = f.metadata.get("help", "")
+        kw["help"] = f"{text} (default: {default})" if text else f"(default: {default})"
+        origin = get_origin(hint)
+        if hint is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        elif origin is Literal:
+            kw["choices"] = get_args(hint)
+        elif origin is tuple:
+            kw["nargs"] = "+"
+            kw["type"] = get_args(hint)[0]
+        elif origin in (types.UnionType, typing.Union):
+            kw["type"] = next(a for a in get_args(hint) if a is not type(None))
+        else:
+            kw["type"] = hint
+        parser.add_argument(flag(name), **kw)
+
+
+def from_args(cls: type, args: argparse.Namespace, base: Any | None = None) -> Any:
+    """Apply the flags that were given on top of ``base`` (or the defaults)."""
+    data = to_dict(base if base is not None else cls())
+    dests = {"__".join(path) for path, _, _ in leaves(cls)}
+    for key, value in vars(args).items():
+        if key not in dests:
+            continue
+        node = data
+        *parents, leaf = key.split("__")
+        for p in parents:
+            node = node[p]
+        node[leaf] = list(value) if isinstance(value, (list, tuple)) else value
+    return from_dict(cls, data)
+
+
+def given_fields(cls: type, args: argparse.Namespace) -> set[str]:
+    """The dotted paths (``env.num_envs``) of the leaf fields of ``cls`` whose flags were given in ``args``
+    (the flags have no argparse default, so a flag that was not given is absent)."""
+    dests = {"__".join(path) for path, _, _ in leaves(cls)}
+    return {key.replace("__", ".") for key in vars(args) if key in dests}
+
+
+def report_cpu_defaults(what: str, applied: dict[str, Any]) -> None:
+    """Say on stderr which CPU-sized defaults ``applied`` ({flag: value}) ``what`` runs with."""
+    if applied:
+        values = ", ".join(f"{k} {' '.join(map(str, v)) if isinstance(v, (list, tuple)) else v}" for k, v in applied.items())
+        print(f"{what}: CPU-sized defaults {values} (a flag given on the command line is kept)", file=sys.stderr)

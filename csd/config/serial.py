@@ -1,0 +1,88 @@
+"""Configs as nested plain-JSON dictionaries and files (a run's ``config.json``, a checkpoint's
+``config``), and the field-by-field difference of two configs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import typing
+from pathlib import Path
+from typing import Any, get_origin
+
+from csd.checks import existing_file
+from csd.config.schema import PPOConfig
+
+RETIRED: dict[type, tuple[str, ...]] = {PPOConfig: ("cuda_graphs", "overlap_updates")}
+"""Fields an earlier csd wrote, which reading a dictionary accepts and drops. ``cuda_graphs`` and
+``overlap_updates`` were folded into ``fast_update``, which on CUDA does what they turned on."""
+
+
+def to_dict(cfg: Any) -> dict:
+    """Nested plain-JSON dictionary of a config (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
+def from_dict(cls: type, data: dict, where: str = "") -> Any:
+    """Build ``cls`` from a nested dictionary, dropping its :data:`RETIRED` fields and rejecting other
+    unknown keys by name (and values of the wrong type: each dataclass checks its fields); integers are
+    accepted where a float belongs."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{where or cls.__name__}: must be a JSON object of {cls.__name__} fields, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names - set(RETIRED.get(cls, ()))
+    if unknown:
+        raise ValueError(f"{where or cls.__name__}: unknown key(s) {sorted(unknown)}")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        value, hint = data[f.name], hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            kwargs[f.name] = from_dict(hint, value, f"{where or cls.__name__}.{f.name}")
+        elif get_origin(hint) is tuple and isinstance(value, list):
+            kwargs[f.name] = tuple(value)  # anything else is left to the dataclass's own check to refuse
+        else:
+            kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def load(cls: type, path: str | Path) -> Any:
+    """Read a JSON config file (the ``config.json`` a run writes is one)."""
+    p = existing_file(path, "config file")
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"config file {p} is not valid JSON: {e}") from e
+    try:
+        return from_dict(cls, data, where=str(p))
+    except ValueError as e:
+        if str(e).startswith(str(p)):  # unknown keys are reported under the file's name already
+            raise
+        raise ValueError(f"{p}: {e}") from e
+
+
+def leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:
+    """``(path, field, type)`` of every leaf field of ``cls``, depth first in declaration order."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            out += leaves(hint, prefix + (f.name,))
+        else:
+            out.append((prefix + (f.name,), f, hint))
+    return out
+
+
+def differences(a: Any, b: Any) -> list[tuple[str, Any, Any]]:
+    """``(dotted path, a's value, b's value)`` of every leaf field where configs ``a`` and ``b`` (of one class) differ."""
+    da, db = to_dict(a), to_dict(b)
+    out = []
+    for path, _, _ in leaves(type(a)):
+        va, vb = da, db
+        for name in path:
+            va, vb = va[name], vb[name]
+        if va != vb:
+            out.append((".".join(path), va, vb))
+    return out
