@@ -71,10 +71,10 @@ def rollout_step(anymal_runner):
     first observation and the episode statistics it adds to."""
 
     def make(device: str):
-        from train.runner import _EpisodeStats
+        from train.episodes import EpisodeStats
 
         env, runner = anymal_runner(device)
-        stats = _EpisodeStats()
+        stats = EpisodeStats()
 
         def step(obs):
             actions = runner.alg.act(obs)

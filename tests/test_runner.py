@@ -100,12 +100,16 @@ def test_every_iteration_logs_its_losses_at_its_own_step(tmp_path):
 
 
 def test_a_non_finite_encoder_update_raises_before_any_checkpoint(tmp_path, monkeypatch):
-    from csd.ppo import _ENCODER_LOGS, SkillPPO
+    from csd.objectives import objective_class
 
-    def poisoned(alg, states, next_states, skills, step):
-        return torch.full((len(_ENCODER_LOGS),), float("nan"))
+    ours = objective_class("ours")
+    loss = ours.encoder_loss
 
-    monkeypatch.setattr(SkillPPO, "_encoder_epochs", poisoned)
+    def poisoned(self, *args):
+        terms = loss(self, *args)
+        return dataclasses.replace(terms, total=terms.total * float("nan"))
+
+    monkeypatch.setattr(ours, "encoder_loss", poisoned)
     cfg = dataclasses.replace(_cfg(tmp_path / "run"), save_interval=1)
     with pytest.raises(FloatingPointError, match="encoder encoder is nan"):
         train(cfg, env=_env())
@@ -345,10 +349,11 @@ def test_the_cpu_auto_device_keeps_the_flags_given(tmp_path, point_mass_cli, mon
     assert (cfg.env.num_envs, cfg.iterations) == (4, 2)
     assert "CPU-sized defaults" not in capsys.readouterr().err
     # Programmatic runs keep what differs from the defaults.
-    from train.runner import _resolve_device
-
-    quick, device = _resolve_device(C.TrainConfig(iterations=3), 0)
-    assert (quick.env.num_envs, quick.iterations, device) == (QUICK_CPU["env.num_envs"], 3, "cpu")
+    small = C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4, num_learning_epochs=1)
+    train(C.TrainConfig(iterations=1, run_dir=str(tmp_path / "c"), ppo=small))
+    cfg = C.load(C.TrainConfig, tmp_path / "c" / "config.json")
+    assert point_mass_cli[-1][0] == QUICK_CPU["env.num_envs"] and cfg.env.num_envs == QUICK_CPU["env.num_envs"]
+    assert cfg.iterations == 1 and cfg.ppo == small
 
 
 def test_max_minutes_stops_after_the_iteration_that_passes_it_with_a_checkpoint(tmp_path, monkeypatch, capsys):
@@ -490,38 +495,35 @@ def test_two_gloo_ranks_stay_in_sync_and_only_rank_0_writes(tmp_path):
     assert sorted(p.name for p in (tmp_path / "run").glob("model_*.pt")) == ["model_2.pt"]
 
 
-def test_episode_stats_weight_each_step_by_the_worlds_that_ended():
-    from train.runner import _EpisodeStats
+class _LoggingEnv(PointMassEnv):
+    """A point mass whose episode log is random entries of every kind the runner reduces; ``steps`` keeps each
+    step's (log, dones)."""
 
-    stats = _EpisodeStats()
-    # step 1: two worlds end with mean 3.0 (max 4.0); step 2: none ends (the env reports 0);
-    # step 3: one world ends with 6.0.
-    stats.add({"/episode/d_mean": torch.tensor(3.0), "/episode/d_max": torch.tensor(4.0)}, torch.tensor([1.0, 1.0, 0.0]))
-    stats.add({"/episode/d_mean": torch.tensor(0.0), "/episode/d_max": torch.tensor(0.0)}, torch.tensor([0.0, 0.0, 0.0]))
-    stats.add({"/episode/d_mean": torch.tensor(6.0), "/episode/d_max": torch.tensor(6.0)}, torch.tensor([0.0, 0.0, 1.0]))
-    means = stats.means()
-    assert means["episode/d_mean"] == pytest.approx((2 * 3.0 + 6.0) / 3)
-    assert means["episode/d_max"] == 6.0
-    empty = _EpisodeStats()
-    empty.add({"/episode/d_mean": torch.tensor(0.0)}, torch.zeros(3))
-    assert "episode/d_mean" not in empty.means(), "no episode ended: nothing to report"
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.rng = np.random.default_rng(7)
+        self.steps: list[tuple[dict, torch.Tensor]] = []
 
-
-def test_episode_stats_match_a_per_entry_reference_on_random_logs():
-    from train.runner import _EpisodeStats
-
-    rng = np.random.default_rng(7)
-    stats = _EpisodeStats()
-    sums, counts, maxima = {}, {}, {}
-    for step in range(12):
-        dones = torch.tensor(rng.random(6) < 0.3, dtype=torch.float32)
-        ended = float(dones.sum())
-        log = {f"/episode_reward/t{i}": torch.tensor(rng.normal(), dtype=torch.float32) for i in range(5)}
-        if step % 3:  # an entry that only some steps report
+    def step(self, actions):
+        obs, reward, dones, extras = super().step(actions)
+        rng, ended = self.rng, bool(dones.any())
+        log = {f"/episode_reward/t{i}": torch.tensor(rng.normal(), dtype=torch.float32) for i in range(3)}
+        if len(self.steps) % 3:  # an entry that only some steps report, as a Python float
             log["/episode/extra"] = float(rng.normal())
+        if not ended:  # reported only where no world ended: nothing to average
+            log["/episode/unended"] = torch.tensor(5.0)
         log["/episode/d_max"] = torch.tensor(rng.normal(), dtype=torch.float32)
         log["/episode/per_world"] = torch.tensor(rng.normal(size=4), dtype=torch.float32)
-        stats.add(log, dones)
+        extras["log"] = log
+        self.steps.append((log, dones.clone()))
+        return obs, reward, dones, extras
+
+
+def _episode_means(steps: list[tuple[dict, torch.Tensor]]) -> dict[str, float]:
+    """The reference reduction of one iteration's logs, entry by entry."""
+    sums, counts, maxima = {}, {}, {}
+    for log, dones in steps:
+        ended = float((dones > 0).sum())
         for key, value in log.items():
             v = np.asarray(value, dtype=np.float32)
             if key.endswith("_max"):
@@ -534,11 +536,25 @@ def test_episode_stats_match_a_per_entry_reference_on_random_logs():
                 sums[key] = sums.get(key, 0.0) + float(v.sum())
                 counts[key] = counts.get(key, 0.0) + v.size
     want = {k.lstrip("/"): sums[k] / counts[k] for k in sums if counts[k] > 0}
-    want |= {k.lstrip("/"): v for k, v in maxima.items()}
-    got = stats.means()
-    assert got.keys() == want.keys()
-    for key in want:
-        assert got[key] == pytest.approx(want[key], rel=1e-5, abs=1e-6), key
+    return want | {k.lstrip("/"): v for k, v in maxima.items()}
+
+
+def test_episode_means_weight_each_step_by_the_worlds_that_ended(tmp_path):
+    """TensorBoard's episode scalars of each iteration against the reference reduction of the env's logs."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    env = _LoggingEnv(ENVS, episode_length=EPISODE)
+    run = train(_cfg(tmp_path / "run", iterations=2), env=env)
+    events = EventAccumulator(str(run))
+    events.Reload()
+    logged = {tag for tag in events.Tags()["scalars"] if tag.startswith("episode")}
+    for it in range(2):
+        want = _episode_means(env.steps[it * EPISODE : (it + 1) * EPISODE])
+        assert "episode/unended" not in want and {"episode/extra", "episode/d_max", "episode/per_world"} <= set(want)
+        assert logged == set(want)
+        for tag, value in want.items():
+            (event,) = [e for e in events.Scalars(tag) if e.step == it]
+            assert event.value == pytest.approx(value, rel=1e-5, abs=1e-6), (it, tag)
 
 
 def test_random_episode_start_spreads_the_anymal_worlds_resets():
