@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from csd import config as C
-from tools.profile import main as profile_main
 from train.cli import main
 
 STAGES = {"actions", "pd", "solver", "contacts", "state", "rewards", "terminations", "log", "reset", "obs"}
@@ -28,7 +27,7 @@ def test_profile_json_on_cpu(tmp_path, capsys):
     out = tmp_path / "reports" / "profile.json"  # a folder that does not exist yet
     argv = ["--device", "cpu", "--num-envs", "2", "--steps", "3", "--config", str(config), "--method", "lsd",
             "--iterations", "1", "--format", "json", "--out", str(out)]
-    assert profile_main(argv) == 0
+    assert main(["profile", *argv]) == 0
     report = json.loads(out.read_text())
     assert json.loads(capsys.readouterr().out) == report
     (p,) = report
@@ -72,7 +71,7 @@ def test_profile_json_on_cpu(tmp_path, capsys):
 
 
 def _hand_built_profiles() -> list:
-    from tools.profile import Profile, TrainProfile
+    from tools.profile.report import Profile, TrainProfile
 
     rng = np.random.default_rng(3)
     out = []
@@ -105,7 +104,7 @@ def _markdown_tables(text: str) -> dict[str, list[list[str]]]:
 
 
 def test_markdown_report_carries_the_json_numbers():
-    from tools.profile import format_table
+    from tools.profile.report import format_table
 
     profiles = _hand_built_profiles()
     tables = _markdown_tables(format_table(profiles, markdown=True))
@@ -143,7 +142,7 @@ def test_markdown_report_carries_the_json_numbers():
 
 
 def test_text_report_aligns_every_table():
-    from tools.profile import format_table
+    from tools.profile.report import format_table
 
     for block in format_table(_hand_built_profiles()).split("\n\n"):
         _, *lines = block.splitlines()
@@ -153,12 +152,12 @@ def test_text_report_aligns_every_table():
 def test_clocked_ungraphs_the_env_only_for_the_env_split():
     from types import SimpleNamespace
 
-    from tools.profile import _clocked, _StageClock
+    from tools.profile.timing import StageClock, clocked
 
-    clock = _StageClock("cpu", 1)
+    clock = StageClock("cpu", 1)
     for graphed, inside in ((False, False), (True, True)):
         env = SimpleNamespace(stage_timer="timer", use_graph=True)
-        with _clocked(clock, env, graphed=graphed):
+        with clocked(clock, env, graphed=graphed):
             assert env.stage_timer is clock and env.use_graph is inside
         assert env.stage_timer == "timer" and env.use_graph is True
 
@@ -166,13 +165,13 @@ def test_clocked_ungraphs_the_env_only_for_the_env_split():
 def test_solver_iterations_are_the_maximum_over_worlds_per_probe():
     import warp as wp
 
-    from tools.profile import _SolverIterations, _StageClock
+    from tools.profile.timing import SolverIterations, StageClock
 
     rng = np.random.default_rng(5)
     draws = [rng.integers(1, 11, size=6).astype(np.int32) for _ in range(4)]
     scene = type("Scene", (), {})()
-    seen = _SolverIterations(scene)
-    clock = _StageClock("cpu", 1, probes={"solver": seen})
+    seen = SolverIterations(scene)
+    clock = StageClock("cpu", 1, probes={"solver": seen})
     for d in draws:
         scene.solver_iterations = wp.array(d, dtype=wp.int32, device="cpu")
         with clock("solver"):

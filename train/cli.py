@@ -22,9 +22,10 @@ def _scene(args: argparse.Namespace) -> None:
         for path in author(robot=args.robot, out=args.out):
             print(f"wrote {path}")
     else:
+        from csd.checks import check_device
         from csd.scene import Scene, describe
 
-        C.check_device(args.device, "--device")
+        check_device(args.device, "--device")
         scene = Scene(C.SceneConfig(robot=args.robot, usd=args.usd or ""), world_count=args.worlds, device=args.device)
         print(describe(scene))
 
@@ -48,7 +49,7 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _profile(args: argparse.Namespace) -> None:
-    from tools.profile import run_from_args
+    from train.profiling import run_from_args
 
     run_from_args(args)
 
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError, FloatingPointError) as e:  # OSError: a file that cannot be read or written
         print(f"csd: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as e:  # SIGINT or SIGTERM, after the checkpoint (train.runner.Stopped)
+    except KeyboardInterrupt as e:  # SIGINT or SIGTERM, after the checkpoint (train.signals.Stopped)
         return getattr(e, "exit_code", 130)
     return 0
 

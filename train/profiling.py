@@ -1,0 +1,42 @@
+"""``csd profile``: :mod:`tools.profile` on the runners a training run builds."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import torch
+
+from csd.checks import check_device
+from csd.config import TrainConfig, load, report_cpu_defaults
+from csd.envs import build_env
+from csd.objectives import skill_prior
+from csd.skills import SkillSampler
+from tools import profile
+from train.runner import SkillRunner, variant_env
+
+
+def build_runner(cfg: TrainConfig, device: str) -> SkillRunner:
+    """A runner on a new env of ``cfg`` (its variant applied) on ``device``, seeded and built as
+    :func:`train.runner.train` builds them, with no run directory."""
+    cfg = dataclasses.replace(cfg, env=variant_env(cfg.env, cfg.variant), device=device)
+    torch.manual_seed(cfg.seed)
+    env = build_env(cfg, device)
+    sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), cfg.seed, env.device)
+    env.set_skill_sampler(sampler)
+    return SkillRunner(env, cfg, None, device, sampler)
+
+
+def run_from_args(a: argparse.Namespace) -> list[profile.Profile]:
+    """``csd profile`` with the flags of :func:`tools.profile.add_arguments`."""
+    num_envs = a.num_envs
+    if num_envs is None:
+        kind = torch.device(check_device(a.device, "--device")).type
+        num_envs = profile.NUM_ENVS[kind]
+        if kind == "cpu":
+            report_cpu_defaults("csd profile on the CPU", {"--num-envs": num_envs})
+    cfg = load(TrainConfig, a.config) if a.config else None
+    if cfg is not None and a.method is None:
+        cfg = cfg.env
+    return profile.run(num_envs, a.steps, a.device, build_runner, a.format, a.out, cfg=cfg, method=a.method,
+                       iterations=a.iterations)
