@@ -20,7 +20,7 @@ from rsl_rl.modules import MLP
 
 from csd import config as C
 from csd.encoder import SkillEncoder
-from csd.fast_update import LR_MIN, adaptive_learning_rate, mlp_forward
+from csd.fast_update import LR_MIN, WARMUP_STEPS, adaptive_learning_rate, mlp_forward
 from csd.objectives import skill_prior
 from csd.pointmass import PointMassEnv
 from csd.skills import SkillSampler
@@ -32,17 +32,17 @@ EPISODE = 7  # episodes end inside the rollout, so time-out bootstrapping is in 
 ITERATIONS = 2
 
 CASES = [("ours", "adaptive", 8e-3), ("lsd", "adaptive", 1e-7), ("metra", "fixed", 8e-3)]
+ROLLOUT_LOGS = {"intrinsic_reward", "extrinsic_reward"}
 
 
-def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, graphs: bool = True, overlap: bool = True,
-         tf32: bool = False, **objective) -> C.TrainConfig:
+def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, tf32: bool = False, **objective) -> C.TrainConfig:
     return C.TrainConfig(
         seed=0,
         skill=C.SkillConfig(encoder_hidden=(32, 16)),
         objective=C.ObjectiveConfig(method=method, encoder_epochs=3, encoder_mini_batches=3, **objective),
         ppo=C.PPOConfig(actor_hidden=(32, 16), critic_hidden=(32, 16), num_steps_per_env=STEPS, num_learning_epochs=4,
                         num_mini_batches=3, schedule=schedule, desired_kl=desired_kl, fast_update=fast,
-                        cuda_graphs=graphs, overlap_updates=overlap, tf32_updates=tf32),
+                        tf32_updates=tf32),
     )
 
 
@@ -91,7 +91,6 @@ def _copy_rollout(src: SkillRunner, dst: SkillRunner) -> None:
     d.distribution_params = tuple(p.clone() for p in s.distribution_params)
     d.step = s.step
     dst.alg.next_states.copy_(src.alg.next_states)
-    dst.alg._reward_sums.copy_(src.alg._reward_sums)
     # Spectral normalisation's power iterations ran in the source's reward pass.
     for b_dst, b_src in zip(dst.alg.encoder.buffers(), src.alg.encoder.buffers(), strict=True):
         b_dst.copy_(b_src)
@@ -133,12 +132,13 @@ def _weights(runner: SkillRunner) -> dict[str, torch.Tensor]:
 
 def _assert_same_training(a, b, wa, wb, atol: float, later_loss_atol: float | None = None) -> None:
     """Same losses, weights and (where both were recorded) learning rates and λ per step; the losses of
-    the updates after the first to ``later_loss_atol`` where given."""
+    the updates after the first to ``later_loss_atol`` where given. The rollout's reward means are the
+    collecting runner's alone (the others were given its rollout)."""
     (losses_a, lrs_a, lams_a), (losses_b, lrs_b, lams_b) = a, b
     for it, (la, lb) in enumerate(zip(losses_a, losses_b, strict=True)):
         assert la.keys() == lb.keys()
         tol = atol if it == 0 or later_loss_atol is None else later_loss_atol
-        for key in la:
+        for key in la.keys() - ROLLOUT_LOGS:
             assert math.isclose(la[key], lb[key], rel_tol=1e-4, abs_tol=tol), (it, key, la[key], lb[key])
     if lrs_a and lrs_b:
         torch.testing.assert_close(torch.tensor(lrs_a), torch.tensor(lrs_b), rtol=1e-6, atol=0.0)
@@ -276,7 +276,9 @@ def test_checkpoints_have_the_stock_layout_and_load_into_either_path(tmp_path, m
         assert other.alg.learning_rate == fast.alg.learning_rate
         group = other.alg.optimizer.param_groups[0]
         if flag:
-            assert group["lr"] is other.alg._lr and group["fused"] and float(other.alg._lr) == fast.alg.learning_rate
+            # The fast path's learning rate is a device tensor that fused Adam reads.
+            assert isinstance(group["lr"], torch.Tensor) and group["fused"]
+            assert float(group["lr"]) == fast.alg.learning_rate
         for key, value in _weights(fast).items():
             torch.testing.assert_close(_weights(other)[key], value, rtol=0.0, atol=0.0, msg=key)
         _train({"other": other}, monkeypatch)  # the loaded optimisers step
@@ -306,38 +308,89 @@ def test_tf32_updates_hold_for_the_updates_only(fast, path):
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 @pytest.mark.parametrize("method, schedule, desired_kl", CASES)
-def test_cuda_graphs_match_the_eager_fast_path_and_the_stock_path(method, schedule, desired_kl, monkeypatch, recwarn):
-    runners = {
-        name: _runner(_cfg(method, schedule, desired_kl, fast=fast, graphs=graphs, overlap=overlap), "cuda")
-        for name, fast, graphs, overlap in (
-            ("stock", False, False, False), ("eager", True, False, False), ("graphed", True, True, True),
-            ("serial", True, True, False),
-        )
-    }
-    runs = _train(runners, monkeypatch, hooked=("stock", "eager"))
+def test_cuda_graphs_match_the_stock_path(method, schedule, desired_kl, monkeypatch, recwarn):
+    runners = {name: _runner(_cfg(method, schedule, desired_kl, fast=fast), "cuda")
+               for name, fast in (("stock", False), ("graphed", True))}
+    runs = _train(runners, monkeypatch, hooked=("stock",))
     weights = {name: _weights(r) for name, r in runners.items()}
     # No capture fell back to eager steps, and autograd never fed a gradient across streams.
     assert not [str(w.message) for w in recwarn if "captur" in str(w.message) or "AccumulateGrad" in str(w.message)]
-    # One graph per mini-batch size (53 and 54 rows), captured once and replayed.
-    assert len(runners["graphed"].alg._policy_minibatch._graphs) == 2
-    assert len(runners["graphed"].alg._encoder_minibatch._graphs) == 2
     assert runners["graphed"].alg.update_path == "fast, graphed, overlapped"
-    assert runners["eager"].alg.update_path == "fast"
-    assert runners["serial"].alg.update_path == "fast, graphed"
-    # The encoder update on its own stream runs the same kernels on the same inputs as after the PPO update.
-    _assert_same_training(runs["serial"], runs["graphed"], weights["serial"], weights["graphed"], atol=1e-6)
-    _assert_same_training(runs["eager"], runs["graphed"], weights["eager"], weights["graphed"], atol=1e-6)
     # Against the stock path the CUDA kernels differ (rsl-rl's foreach Adam and the plain encoder loop's
     # shapes against fused Adam), so rounding differs from the first step on. The first update agrees as on
     # the CPU. In the second, the LSD and METRA encoder losses, means of ±z·Δφ terms (|z| up to 50) that
     # cancel to about 1, came 8.5e-5 and 4.9e-4 apart (H100, 2026-12-15), so they are held to 2e-3 there.
     _assert_same_training(runs["stock"], runs["graphed"], weights["stock"], weights["graphed"], atol=1e-5,
                           later_loss_atol=2e-3)
-    graphed = runners["graphed"].alg
-    for name in ("eager", "stock"):
-        alg = runners[name].alg
-        assert math.isclose(float(graphed._lr), alg.learning_rate, rel_tol=1e-6), name
-        assert math.isclose(float(graphed.lagrange.value), float(alg.lagrange.value), rel_tol=1e-5), name
+    graphed, stock = runners["graphed"].alg, runners["stock"].alg
+    assert math.isclose(graphed.learning_rate, stock.learning_rate, rel_tol=1e-6)
+    assert math.isclose(float(graphed.lagrange.value), float(stock.lagrange.value), rel_tol=1e-5)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
+def test_a_graphed_step_replays_one_capture_per_mini_batch_size_as_the_eager_step_runs():
+    from csd.fast_update import MiniBatchStep, fused_adam
+
+    torch.manual_seed(0)
+    layers = {name: torch.nn.Linear(4, 3).cuda() for name in ("eager", "graphed")}
+    layers["graphed"].load_state_dict(layers["eager"].state_dict())
+    steps, calls = {}, {"eager": 0, "graphed": 0}
+    for name, layer in layers.items():
+        graph = name == "graphed"
+        opt = fused_adam(layer.parameters(), 1e-2, capturable=graph)
+        sums = torch.zeros((), device="cuda")
+
+        def step(batch, name=name, layer=layer, opt=opt, sums=sums):
+            calls[name] += 1
+            loss = layer(batch[:, :4]).sub(batch[:, 4:]).square().mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sums.add_(loss.detach())
+
+        steps[name] = (MiniBatchStep(step, list(layer.parameters()), [opt], [sums], graph=graph), sums)
+    data = torch.randn(160, 7, device="cuda")
+    for _ in range(4):
+        order = torch.randperm(160, device="cuda")
+        for i in range(3):  # mini-batches of 53, 53 and 54 rows
+            index = order[i * 160 // 3 : (i + 1) * 160 // 3]
+            for step, _ in steps.values():
+                step(data, index)
+    assert steps["graphed"][0].graphed and not steps["eager"][0].graphed
+    # The graphed step ran on the host only to warm up and capture, once per mini-batch size.
+    assert calls == {"eager": 12, "graphed": 2 * (WARMUP_STEPS + 1)}
+    torch.testing.assert_close(steps["graphed"][1], steps["eager"][1], rtol=1e-6, atol=1e-6)
+    for a, b in zip(layers["eager"].parameters(), layers["graphed"].parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
+def test_the_graphed_updates_are_queued_without_a_host_sync(anymal_runner):
+    """The second update's PPO and encoder steps are queued with torch's sync debugging set to raise: a
+    sync there would hold the encoder update's queueing until the PPO update has run, and so take away
+    their overlap. (The first update captures its graphs.)"""
+    _, runner = anymal_runner("cuda:0")
+    alg, checked = runner.alg, []
+
+    @contextlib.contextmanager
+    def strict(name):
+        if name not in ("ppo_update", "encoder_update") or not alg.update_path.startswith("fast, graphed"):
+            yield
+            return
+        torch.cuda.synchronize()
+        torch.cuda.set_sync_debug_mode("error")
+        try:
+            yield
+        finally:
+            torch.cuda.set_sync_debug_mode("default")
+        checked.append(name)
+
+    alg.stage_timer = strict
+    runner.learn(2)
+    assert alg.update_path.startswith("fast, graphed, overlapped")
+    assert checked == ["ppo_update", "encoder_update"]
 
 
 @pytest.mark.gpu
