@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from csd.config import TrainConfig, to_dict
 from csd.encoder import encoder_columns
-from csd.ppo import SkillPPO, rsl_rl_cfg
+from csd.ppo import SkillPPO
 from csd.skills import SkillSampler
 from csd.timing import StageTimer, untimed
 from train.checkpoint import SIGNATURE_DEFAULTS, read_checkpoint
@@ -26,6 +26,60 @@ from train.signals import Stopped, StopSignals
 
 ITERATION_TAG = "Perf/steps_per_s"
 """A TensorBoard scalar that every iteration logs."""
+
+
+def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int, int] | None = None) -> dict:
+    """The rsl-rl runner configuration of a training config (a fresh dict; rsl-rl mutates parts of it);
+    ``encoder_columns``: the state columns the encoder reads (:func:`csd.encoder.encoder_columns`), ``None``: all.
+
+    Keys: ``num_steps_per_env``, ``save_interval``, ``obs_groups`` (actor ← policy, critic ← critic),
+    ``check_for_nan``, ``algorithm`` (``class_name`` = :class:`csd.ppo.SkillPPO`, the PPO table of
+    :class:`csd.config.PPOConfig`, its learning-path switches and ``skill_cfg``), ``actor`` and ``critic`` (rsl-rl ``MLPModel``,
+    ELU, the Gaussian action distribution on the actor, sampled without a host sync: :class:`csd.ppo.SyncFreeGaussian`).
+    """
+    p = cfg.ppo
+    return {
+        "num_steps_per_env": p.num_steps_per_env,
+        "save_interval": cfg.save_interval,
+        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "check_for_nan": True,
+        "algorithm": {
+            "class_name": "csd.ppo:SkillPPO",
+            "num_learning_epochs": p.num_learning_epochs,
+            "num_mini_batches": p.num_mini_batches,
+            "clip_param": p.clip_param,
+            "gamma": p.gamma,
+            "lam": p.lam,
+            "value_loss_coef": p.value_loss_coef,
+            "entropy_coef": p.entropy_coef,
+            "learning_rate": p.learning_rate,
+            "max_grad_norm": p.max_grad_norm,
+            "use_clipped_value_loss": p.use_clipped_value_loss,
+            "schedule": p.schedule,
+            "desired_kl": p.desired_kl,
+            "fast_update": p.fast_update,
+            "tf32_updates": p.tf32_updates,
+            "skill_cfg": {"skill": to_dict(cfg.skill), "objective": to_dict(cfg.objective), "episode_length": episode_length,
+                          "encoder_columns": None if encoder_columns is None else list(encoder_columns)},
+        },
+        "actor": {
+            "class_name": "rsl_rl.models:MLPModel",
+            "hidden_dims": list(p.actor_hidden),
+            "activation": "elu",
+            "obs_normalization": p.obs_normalization,
+            "distribution_cfg": {
+                "class_name": "csd.ppo:SyncFreeGaussian",
+                "init_std": p.init_noise_std,
+                "std_type": "scalar",
+            },
+        },
+        "critic": {
+            "class_name": "rsl_rl.models:MLPModel",
+            "hidden_dims": list(p.critic_hidden),
+            "activation": "elu",
+            "obs_normalization": p.obs_normalization,
+        },
+    }
 
 
 class SkillRunner(OnPolicyRunner):
