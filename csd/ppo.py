@@ -112,6 +112,8 @@ class SkillPPO(PPO):
     Attributes:
         fast_update: whether the fast path is taken; ``fast_update_fallback`` lists why not when it was
             asked for. ``update_path`` says whether its mini-batch steps replay as CUDA graphs.
+        encoder_update: trains φ and λ (:class:`csd.encoder_update.EncoderUpdate`); ``policy_update``, on
+            the fast path only, is its PPO update (:class:`csd.fast_ppo.FastPolicyUpdate`).
         stage_timer: called as ``with stage_timer(name):`` around ``"encoder_reward"`` (in
             ``compute_returns``), ``"ppo_update"`` and ``"encoder_update"`` (in ``update``); a no-op
             unless a profiler installs its own.

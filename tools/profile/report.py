@@ -6,7 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 
-def stage_table(stages_ms: dict[str, float], total_ms: float, num_envs: int, steps_per_unit: int = 1) -> dict:
+def _stage_table(stages_ms: dict[str, float], total_ms: float, num_envs: int, steps_per_unit: int = 1) -> dict:
     """Per stage: ms per step, µs per step per world, share of ``total_ms`` (stage times are per unit of
     ``steps_per_unit`` policy steps: 1 for the env, ``num_steps_per_env`` for a training iteration)."""
     out = {}
@@ -56,7 +56,7 @@ class TrainProfile:
             "total_ms_per_step": total / self.steps_per_iteration,
             "collection_ms_per_iteration": self.phases_ms_per_iteration["collection"],
             "learning_ms_per_iteration": self.phases_ms_per_iteration["learning"],
-            "stages": stage_table(self.stages_ms_per_iteration, total, num_envs, self.steps_per_iteration),
+            "stages": _stage_table(self.stages_ms_per_iteration, total, num_envs, self.steps_per_iteration),
             "physics_over_raw": self._physics_over_raw(num_envs, raw_steps_per_s),
             "solver_iterations": self.solver_iterations,
             "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
@@ -97,7 +97,7 @@ class Profile:
             "env_steps_per_s": self.env_steps_per_s,
             "env_over_raw": self.env_steps_per_s / self.raw_steps_per_s,
             "total_ms_per_step": total,
-            "stages": stage_table(self.stages_ms, total, self.num_envs),
+            "stages": _stage_table(self.stages_ms, total, self.num_envs),
             "top_kernels": self.kernels,
             "peak_mem_bytes_per_world": self.peak_mem_bytes_per_world,
             "solver_iterations": self.solver_iterations,
