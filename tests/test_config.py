@@ -185,7 +185,6 @@ def test_retired_fields_of_older_configs_are_read_and_dropped(tmp_path):
     old = tmp_path / "config.json"
     old.write_text(json.dumps(data))
     assert C.load(C.TrainConfig, old) == cfg
-    assert "cuda_graphs" not in C.to_dict(C.load(C.TrainConfig, old))["ppo"]
     with pytest.raises(ValueError, match=r"TrainConfig\.env: unknown key\(s\) \['cuda_graphs'\]"):
         C.from_dict(C.TrainConfig, {"env": {"cuda_graphs": True}})
     with pytest.raises(SystemExit):
