@@ -13,6 +13,9 @@ import numpy as np
 REACH_RADIUS = 0.25
 """[m] a goal counts as reached inside this distance (the paper's hardware tolerance)."""
 
+HEADING_TOLERANCE = 0.26
+"""[rad] a goal heading counts as reached inside this error (about 15°)."""
+
 SLOW_SPEED = 0.5
 """[m/s] episodes whose mean base speed is below this count as slow skills in the speed summary."""
 
@@ -121,12 +124,6 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def yaw_of_quat(quat: np.ndarray) -> np.ndarray:
-    """Yaw [rad] (rotation about world z of a Z-Y-X decomposition) of quaternions (..., 4) stored (x, y, z, w)."""
-    x, y, z, w = np.moveaxis(np.asarray(quat, dtype=np.float64), -1, 0)
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def goal_segment_metrics(
     xy: np.ndarray,
     speed: np.ndarray,
@@ -173,3 +170,50 @@ def goal_segment_metrics(
         "final_speed": np.where(present, np.asarray(speed, dtype=np.float64)[rows, safe_end], np.nan),
         "final_index": end,
     }
+
+
+def goal_success(segment: dict[str, np.ndarray], fell: np.ndarray, radius: float = REACH_RADIUS,
+                 heading_tolerance: float | None = None) -> np.ndarray:
+    """(N,) bool: the worlds that reached the goal of a segment (:func:`goal_segment_metrics`): no fall, a final
+    error below ``radius`` and, with a ``heading_tolerance`` [rad], a final heading error below it."""
+    ok = ~np.asarray(fell, dtype=bool) & (segment["final_index"] >= 0) & (segment["final_error"] < radius)
+    if heading_tolerance is not None:
+        ok &= segment["heading_error"] < heading_tolerance
+    return ok
+
+
+def _nan_stat(values: np.ndarray, stat) -> float | None:
+    """``stat`` over the finite values, ``None`` when there is none."""
+    return float(stat(values)) if np.isfinite(values).any() else None
+
+
+def goal_summary(segments: list[dict[str, np.ndarray]], success: np.ndarray, fell: np.ndarray,
+                 heading: bool = False) -> dict[str, float | None]:
+    """The goal-tracking summary over every (world, goal) pair.
+
+    Args:
+        segments: per goal k, the (N,) metrics of :func:`goal_segment_metrics`.
+        success: (N, K) bool, :func:`goal_success` of each goal.
+        fell: (N,) bool.
+        heading: the goals have headings (adds ``heading_error_mean``).
+
+    Returns:
+        ``success_rate``, ``final_error_mean`` [m], ``reach_rate`` (the fraction ever inside the reach radius),
+        ``time_to_reach_median`` [s], ``overshoots_mean``, ``fall_fraction`` and, with ``heading``,
+        ``heading_error_mean`` [rad]; a mean or median without a finite value is ``None``.
+    """
+    def joined(name: str) -> np.ndarray:
+        return np.concatenate([np.asarray(s[name], dtype=np.float64) for s in segments])
+
+    reach_time = joined("time_to_reach")
+    summary = {
+        "success_rate": float(np.mean(success)),
+        "final_error_mean": _nan_stat(joined("final_error"), np.nanmean),
+        "reach_rate": float(np.isfinite(reach_time).mean()),
+        "time_to_reach_median": _nan_stat(reach_time, np.nanmedian),
+        "overshoots_mean": float(np.mean(joined("overshoots"))),
+        "fall_fraction": float(np.mean(fell)),
+    }
+    if heading:
+        summary["heading_error_mean"] = _nan_stat(joined("heading_error"), np.nanmean)
+    return summary

@@ -46,6 +46,7 @@ class PointMassEnv(VecEnv):
     kind = "pointmass"
     position_field = "pos"
     heading_field = None
+    scene = None  # no Newton scene: nothing to record to USD, and the actions are no joint targets
 
     def __init__(
         self,

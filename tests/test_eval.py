@@ -1,4 +1,4 @@
-"""``csd eval`` end to end on tiny checkpoints (point mass; one ANYmal smoke test), and its bad-input errors."""
+"""``csd eval`` end to end on a briefly trained point mass (one ANYmal smoke test), and its bad-input errors."""
 
 from __future__ import annotations
 
@@ -12,18 +12,25 @@ import torch
 from PIL import Image
 
 from csd import config as C
+from csd import metrics
 from csd.goal import GoalController
 from csd.pointmass import PointMassEnv
-from train import evaluate as E
 from train.cli import main
+from train.evaluation import cli as eval_cli
+from train.evaluation.compare import CURVE_TAGS, read_curves
+from train.evaluation.coverage import evaluate_coverage
+from train.evaluation.goal import GOAL_MIN_DISTANCE, goal_skill_fn, random_goal_sets, read_goals
+from train.evaluation.loading import CPU_MAX_WORLDS, load_run
+from train.evaluation.rollouts import rollout
 from train.runner import ITERATION_TAG, train
 
 EPISODE = 20
+ITERATIONS = 3
 
 
-def _tiny_config(run_dir: Path, num_envs: int, skill_dim: int = 2) -> C.TrainConfig:
+def _tiny_config(run_dir: Path, num_envs: int, skill_dim: int = 2, iterations: int = 1) -> C.TrainConfig:
     return C.TrainConfig(
-        iterations=1, device="cpu", run_dir=str(run_dir), save_interval=1,
+        iterations=iterations, device="cpu", run_dir=str(run_dir), save_interval=1,
         env=C.EnvConfig(num_envs=num_envs, episode_length=EPISODE),
         skill=C.SkillConfig(skill_dim=skill_dim, skill_radius=5.0, encoder_hidden=(16,)),
         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4, num_learning_epochs=1,
@@ -34,9 +41,10 @@ def _tiny_config(run_dir: Path, num_envs: int, skill_dim: int = 2) -> C.TrainCon
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
+    """A point mass trained for a few iterations: its skills already move it, farther for a larger ‖z‖."""
     run = tmp_path_factory.mktemp("pm") / "run"
-    train(_tiny_config(run, 8), env=PointMassEnv(8, episode_length=EPISODE))
-    return run / "model_1.pt"
+    train(_tiny_config(run, 8, iterations=ITERATIONS), env=PointMassEnv(8, episode_length=EPISODE))
+    return run / f"model_{ITERATIONS}.pt"
 
 
 def _images_open(folder: Path, names: list[str]) -> None:
@@ -50,12 +58,11 @@ def test_speed(checkpoint, tmp_path, capsys):
     assert main(["eval", "speed", "--checkpoint", str(checkpoint), "--device", "cpu", "--out", str(tmp_path),
                  "--trajectories", "13", "--num-envs", "5", "--steps", "6"]) == 0
     err = capsys.readouterr().err
-    assert "speed: 3 batches of 5 worlds: 100%" in err and "18/18" in err  # the progress bar
+    assert "18/18" in err  # the progress bar went through 3 batches of 6 steps
     assert "CPU-sized defaults" not in err
     r = json.loads((tmp_path / "speed.json").read_text())
     assert r["trajectories"] == 13 and len(r["speeds"]) == 13 and r["env"] == "pointmass"
     assert sum(r["histogram"]["counts"]) == 13
-    assert r["mean"] == pytest.approx(np.mean(r["speeds"]))
     # The point mass never exceeds its speed cap (15 m/s at the defaults).
     assert max(r["speeds"]) <= 15.0 + 1e-4
     _images_open(tmp_path, ["speed.png"])
@@ -64,8 +71,8 @@ def test_speed(checkpoint, tmp_path, capsys):
 def test_speed_on_the_cpu_defaults_to_one_batch_of_trajectories(checkpoint, tmp_path, capsys):
     assert main(["eval", "speed", "--checkpoint", str(checkpoint), "--device", "cpu", "--out", str(tmp_path),
                  "--steps", "2"]) == 0
-    assert json.loads((tmp_path / "speed.json").read_text())["trajectories"] == E.CPU_MAX_WORLDS
-    assert f"CPU-sized defaults --trajectories {E.CPU_MAX_WORLDS}" in capsys.readouterr().err
+    assert json.loads((tmp_path / "speed.json").read_text())["trajectories"] == CPU_MAX_WORLDS
+    assert f"CPU-sized defaults --trajectories {CPU_MAX_WORLDS}" in capsys.readouterr().err
 
 
 def test_coverage(checkpoint, tmp_path):
@@ -74,9 +81,23 @@ def test_coverage(checkpoint, tmp_path):
     r = json.loads((tmp_path / "coverage.json").read_text())
     skills = np.asarray(r["skills"])
     assert skills.shape == (12, 2)
-    np.testing.assert_allclose(sorted(set(np.linalg.norm(skills, axis=1).round(6))), [5 / 3, 10 / 3, 5.0], rtol=1e-5)
-    assert r["occupied_cells"] >= 1 and r["distance_max"] >= r["distance_mean"] >= 0
+    norms = np.linalg.norm(skills, axis=1)
+    np.testing.assert_allclose(sorted(set(norms.round(6))), [5 / 3, 10 / 3, 5.0], rtol=1e-5)
+    # A larger ‖z‖ travels farther on average over the directions.
+    distance = np.asarray(r["distance"]).reshape(3, 4)  # magnitude-major
+    by_magnitude = [r["distance_by_magnitude"][k] for k in sorted(r["distance_by_magnitude"], key=float)]
+    np.testing.assert_allclose(by_magnitude, distance.mean(axis=1), rtol=1e-6)
+    assert np.all(np.diff(by_magnitude) > 0)
+    assert r["distance_max"] == pytest.approx(distance.max())
     _images_open(tmp_path, ["coverage_skills.png", "coverage_latent.png", "coverage_xy.png"])
+
+
+def test_larger_skills_cover_more_cells(checkpoint, tmp_path):
+    r = evaluate_coverage(load_run(checkpoint, "cpu", 16, EPISODE), tmp_path, directions=8, magnitudes=2)
+    small, large = (metrics.occupied_cells(r["xy"][rows], r["valid"][rows]) for rows in (slice(0, 8), slice(8, 16)))
+    assert large > small
+    assert r["occupied_cells"] == metrics.occupied_cells(r["xy"], r["valid"]) >= large
+    assert json.loads((tmp_path / "coverage.json").read_text())["occupied_cells"] == r["occupied_cells"]
 
 
 def test_goal_sequence_from_file(checkpoint, tmp_path):
@@ -88,17 +109,21 @@ def test_goal_sequence_from_file(checkpoint, tmp_path):
     r = json.loads((out / "goal.json").read_text())
     assert r["worlds"] == 1 and r["goals_per_world"] == 2 and r["steps"] == 8
     assert [g["goal"] for g in r["goals"]] == [[1.0, 0.5], [-0.5, 1.0]]
-    assert 0.0 <= r["summary"]["success_rate"] <= 1.0
+    # A goal succeeds when the world ends its segment inside the reach radius without a fall.
+    for g in r["goals"]:
+        assert g["success"] == (not g["fell"] and g["final_error"] < r["reach_radius"])
+    assert r["summary"]["success_rate"] == pytest.approx(np.mean([g["success"] for g in r["goals"]]))
+    assert r["summary"]["final_error_mean"] == pytest.approx(np.mean([g["final_error"] for g in r["goals"]]))
     _images_open(out, ["goal_trajectories.png", "goal_profiles.png"])
 
 
 @pytest.mark.parametrize("open_loop", [False, True])
 def test_goal_skills_are_z_des_of_the_current_state(checkpoint, open_loop):
-    run = E.load_run(checkpoint, "cpu", num_envs=4, episode_length=6)
+    run = load_run(checkpoint, "cpu", num_envs=4, episode_length=6)
     goals = torch.tensor([[[1.0, 2.0]], [[-3.0, 0.5]], [[0.0, -1.0]], [[30.0, 30.0]]])
     controller = GoalController(run.encoder, run.position_columns, None, run.radius)
-    fn, index_log = E.goal_skill_fn(controller, goals, 6, "time", open_loop, 0.25, run.position_columns)
-    r = E.rollout(run, 6, fn)
+    fn, index_log = goal_skill_fn(controller, goals, 6, "time", open_loop, 0.25, run.position_columns)
+    r = rollout(run, 6, fn)
     assert len(index_log) == 6
     with torch.no_grad():
         for t in range(6):
@@ -111,7 +136,7 @@ def test_goal_skills_are_z_des_of_the_current_state(checkpoint, open_loop):
 def test_goal_switch_on_reach():
     goals = torch.tensor([[[0.0, 0.0], [5.0, 0.0]], [[9.0, 9.0], [5.0, 0.0]]])
     controller = GoalController(torch.nn.Linear(2, 2), (0, 2), None, 5.0)
-    fn, index_log = E.goal_skill_fn(controller, goals, 10, "reach", False, 0.25, (0, 2))
+    fn, index_log = goal_skill_fn(controller, goals, 10, "reach", False, 0.25, (0, 2))
     state = torch.zeros(2, 2)
     fn(0, state)
     fn(1, state)
@@ -128,21 +153,34 @@ def test_export_command(checkpoint, tmp_path):
     slim = tmp_path / info["inference_checkpoint"]
     assert slim.stat().st_size < checkpoint.stat().st_size / 2
     # The inference checkpoint evaluates exactly as the full one.
-    full, small = E.load_run(checkpoint, "cpu", 4, 10), E.load_run(slim, "cpu", 4, 10)
+    full, small = load_run(checkpoint, "cpu", 4, 10), load_run(slim, "cpu", 4, 10)
     obs = full.env.get_observations()
     torch.testing.assert_close(small.actor(obs), full.actor(obs), rtol=0, atol=0)
     state = obs["state"]
     torch.testing.assert_close(small.encoder(state), full.encoder(state), rtol=0, atol=0)
 
 
-def test_compare(checkpoint, tmp_path):
+def test_compare_gives_the_numbers_of_the_single_commands(checkpoint, tmp_path):
+    flags = ["--checkpoint", str(checkpoint), "--device", "cpu", "--steps", "4"]
+    assert main(["eval", "speed", *flags, "--trajectories", "4", "--out", str(tmp_path / "speed")]) == 0
+    assert main(["eval", "coverage", *flags, "--out", str(tmp_path / "coverage")]) == 0
+    assert main(["eval", "goal", *flags, "--out", str(tmp_path / "goal")]) == 0
+    speed, coverage, goal = (json.loads((tmp_path / name / f"{name}.json").read_text())
+                             for name in ("speed", "coverage", "goal"))
+    out = tmp_path / "compare"
     assert main(["eval", "compare", "--checkpoints", str(checkpoint), str(checkpoint), "--labels", "a", "b",
-                 "--device", "cpu", "--out", str(tmp_path), "--trajectories", "4", "--steps", "4"]) == 0
-    r = json.loads((tmp_path / "compare.json").read_text())
-    assert list(r["table"]) == ["a", "b"]
-    # The same checkpoint evaluated twice with the same seeds gives the same numbers.
-    assert r["table"]["a"]["speed_mean"] == pytest.approx(r["table"]["b"]["speed_mean"])
-    _images_open(tmp_path, ["compare.png"])
+                 "--device", "cpu", "--out", str(out), "--trajectories", "4", "--steps", "4"]) == 0
+    r = json.loads((out / "compare.json").read_text())
+    assert list(r["table"]) == ["a", "b"] and r["columns"][0] == "speed_mean"
+    want = {"speed_mean": speed["mean"], "speed_std": speed["std"], "slow_fraction": speed["fraction_below"],
+            "occupied_cells": coverage["occupied_cells"], "distance_mean": coverage["distance_mean"],
+            "distance_max": coverage["distance_max"], "goal_success_rate": goal["summary"]["success_rate"],
+            "goal_final_error": goal["summary"]["final_error_mean"],
+            "goal_overshoots": goal["summary"]["overshoots_mean"]}
+    for label in ("a", "b"):
+        assert {k: r["table"][label][k] for k in want} == pytest.approx(want, rel=1e-5)
+        assert (out / label / "speed.json").is_file() and (out / label / "goal.json").is_file()
+    _images_open(out, ["compare.png"])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -156,10 +194,8 @@ def test_missing_checkpoint(tmp_path, capsys):
 
 
 def test_an_output_folder_that_cannot_be_written_fails_before_the_rollouts(checkpoint, tmp_path, capsys, monkeypatch):
-    import train.evaluate as E
-
     rolled = []
-    monkeypatch.setattr(E, "open_run", lambda *a, **k: rolled.append(a))
+    monkeypatch.setattr(eval_cli, "open_run", lambda *a, **k: rolled.append(a))
     taken = tmp_path / "taken"
     taken.write_text("a file where the folder should go")
     for command in ("speed", "coverage", "goal"):
@@ -200,7 +236,7 @@ def test_goal_file_with_a_byte_order_mark_is_read(tmp_path):
     goals = tmp_path / "goals.csv"
     goals.write_text("x,y,yaw\r\n1.5,-2,0.25\r\n", encoding="utf-8-sig")  # as spreadsheet programs save CSV
     assert goals.read_bytes().startswith(b"\xef\xbb\xbf")
-    np.testing.assert_array_equal(E.read_goals(goals), [[1.5, -2.0, 0.25]])
+    np.testing.assert_array_equal(read_goals(goals), [[1.5, -2.0, 0.25]])
 
 
 def test_goal_file_with_yaw_needs_3d_skills(checkpoint, tmp_path, capsys):
@@ -215,7 +251,7 @@ def test_record_errors_name_the_flag(checkpoint, tmp_path, capsys, monkeypatch):
                  "--steps", "2", "--out", str(tmp_path), "--record", str(tmp_path / "r.usd")]) == 2
     assert f"--record {tmp_path / 'r.usd'}: recording needs the Newton scene" in capsys.readouterr().err
     rolled = []
-    monkeypatch.setattr(E, "open_run", lambda *a, **k: rolled.append(a))
+    monkeypatch.setattr(eval_cli, "open_run", lambda *a, **k: rolled.append(a))
     taken = tmp_path / "taken"
     taken.write_text("a file where a folder should be")
     for record, says in ((tmp_path / "r.png", "a USD file name ends in .usd"),
@@ -272,8 +308,8 @@ def _logged_run(run_dir: Path, pieces: list[dict[int, tuple[float, float]]]) -> 
         piece_dir = run_dir / f"piece{k}"
         with SummaryWriter(log_dir=str(piece_dir)) as w:
             for it, (mean, top) in piece.items():
-                w.add_scalar(E.CURVE_TAGS[0], mean, it)
-                w.add_scalar(E.CURVE_TAGS[1], top, it)
+                w.add_scalar(CURVE_TAGS[0], mean, it)
+                w.add_scalar(CURVE_TAGS[1], top, it)
         (event,) = piece_dir.glob("events.out.tfevents.*")
         target = run_dir / f"{event.name}.{k}"
         event.rename(target)
@@ -286,23 +322,23 @@ def test_curves_read_resumed_logs_against_env_steps(tmp_path):
     first = {it: tuple(rng.uniform(0, 5, 2)) for it in range(6)}
     second = {it: tuple(rng.uniform(0, 5, 2)) for it in range(4, 9)}  # resumed from iteration 4
     cfg = _logged_run(tmp_path / "run", [first, second])
-    c = E.read_curves(tmp_path / "run")
+    c = read_curves(tmp_path / "run")
     merged = first | second
     np.testing.assert_array_equal(c["env_steps"], (np.arange(9) + 1) * cfg.env.num_envs * cfg.ppo.num_steps_per_env)
-    np.testing.assert_allclose(c[E.CURVE_TAGS[0]], [merged[i][0] for i in range(9)], rtol=1e-6)
-    np.testing.assert_allclose(c[E.CURVE_TAGS[1]], [merged[i][1] for i in range(9)], rtol=1e-6)
+    np.testing.assert_allclose(c[CURVE_TAGS[0]], [merged[i][0] for i in range(9)], rtol=1e-6)
+    np.testing.assert_allclose(c[CURVE_TAGS[1]], [merged[i][1] for i in range(9)], rtol=1e-6)
 
 
-def test_curves_command(tmp_path, capsys):
+def test_curves_command(tmp_path):
     for name in ("a", "b"):
         _logged_run(tmp_path / name, [{0: (1.0, 2.0), 1: (1.5, 3.0)}])
     out = tmp_path / "curves"
     assert main(["eval", "curves", "--runs", str(tmp_path / "a"), str(tmp_path / "b"), "--labels", "A", "B",
                  "--out", str(out)]) == 0
     data = json.loads((out / "curves.json").read_text())
-    assert list(data) == ["A", "B"] and data["A"][E.CURVE_TAGS[1]] == [2.0, 3.0]
+    assert list(data) == ["A", "B"] and data["A"][CURVE_TAGS[1]] == [2.0, 3.0]
+    assert data["B"]["env_steps"] == [60, 120] and data["B"]["no_episode_end"] == 0  # 12 worlds × 5 steps
     _images_open(out, ["curves.png"])
-    assert "A: 2 iterations" in capsys.readouterr().out
 
 
 def test_curves_of_a_folder_without_a_log(tmp_path, capsys):
@@ -323,13 +359,14 @@ def test_curves_count_the_iterations_in_which_no_episode_ended(tmp_path, capsys)
     with SummaryWriter(log_dir=str(run)) as w:  # a resumed part in which episodes end in iteration 2 only
         for it in (1, 2, 3):
             w.add_scalar(ITERATION_TAG, 1.0, it)
-        w.add_scalar(E.CURVE_TAGS[0], 0.5, 2)
-        w.add_scalar(E.CURVE_TAGS[1], 0.75, 2)
-    c = E.read_curves(run)
+        w.add_scalar(CURVE_TAGS[0], 0.5, 2)
+        w.add_scalar(CURVE_TAGS[1], 0.75, 2)
+    c = read_curves(run)
     assert len(c["env_steps"]) == 4 and c["no_episode_end"] == 3
-    np.testing.assert_array_equal(c[E.CURVE_TAGS[0]], [np.nan, np.nan, 0.5, np.nan])
+    np.testing.assert_array_equal(c[CURVE_TAGS[0]], [np.nan, np.nan, 0.5, np.nan])
     assert main(["eval", "curves", "--runs", str(run), "--out", str(tmp_path / "c")]) == 0
-    assert "4 iterations (3 with no finished episode)" in capsys.readouterr().out
+    written = json.loads((tmp_path / "c" / "curves.json").read_text())[run.name]
+    assert written["no_episode_end"] == 3 and written[CURVE_TAGS[0]] == [None, None, 0.5, None]
 
 
 def test_export_says_which_packages_to_install(checkpoint, tmp_path, capsys, monkeypatch):
@@ -342,17 +379,17 @@ def test_export_says_which_packages_to_install(checkpoint, tmp_path, capsys, mon
 
 
 def test_random_goals_are_uniform_by_area_within_the_extent():
-    g = E.random_goal_sets(4000, 2, 3.0, True, seed=1)
+    g = random_goal_sets(4000, 2, 3.0, True, seed=1)
     assert g.shape == (4000, 2, 3)
     r = np.linalg.norm(g[..., :2], axis=-1)
-    assert r.min() >= E.GOAL_MIN_DISTANCE - 1e-6 and r.max() <= 3.0 + 1e-6
+    assert r.min() >= GOAL_MIN_DISTANCE - 1e-6 and r.max() <= 3.0 + 1e-6
     # Uniform by area: P(r < ρ) = (ρ² − r0²) / (R² − r0²); at the area median that is 1/2.
-    median = np.sqrt((E.GOAL_MIN_DISTANCE**2 + 9.0) / 2)
+    median = np.sqrt((GOAL_MIN_DISTANCE**2 + 9.0) / 2)
     assert abs((r < median).mean() - 0.5) < 0.02
     assert np.abs(g[..., 2]).max() <= np.pi and abs(np.mean(g[..., 2] > 0) - 0.5) < 0.02
-    assert E.random_goal_sets(3, 1, 3.0, False, seed=1).shape == (3, 1, 2)
+    assert random_goal_sets(3, 1, 3.0, False, seed=1).shape == (3, 1, 2)
     with pytest.raises(ValueError, match="goal-extent"):
-        E.random_goal_sets(3, 1, 0.4, False, seed=1)
+        random_goal_sets(3, 1, 0.4, False, seed=1)
 
 
 def test_curves_of_runs_with_one_folder_name_need_labels(tmp_path, capsys):

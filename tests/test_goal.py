@@ -96,6 +96,14 @@ def test_z_des_3d_goal_replaces_the_yaw_and_keeps_the_tilt():
     assert np.all(desired[:, QUAT[1] - 1] >= 0)
 
 
+def test_yaw_of_quat_on_random_rotations():
+    rng = np.random.default_rng(1)
+    yaw, pitch, roll = rng.uniform(-np.pi, np.pi, 50), rng.uniform(-1.2, 1.2, 50), rng.uniform(-np.pi, np.pi, 50)
+    q = torch.from_numpy(_quat_zyx(yaw, pitch, roll))
+    np.testing.assert_allclose(np.angle(np.exp(1j * (yaw_of_quat(q).numpy() - yaw))), 0.0, atol=1e-9)
+    np.testing.assert_allclose(yaw_of_quat(-q).numpy(), yaw_of_quat(q).numpy(), atol=1e-12)
+
+
 def test_replace_yaw_sets_the_yaw():
     rng = np.random.default_rng(2)
     q = torch.from_numpy(_canonical(_quat_zyx(*(rng.uniform(-1, 1, (3, 20)) * [[3], [0.6], [0.6]]))))

@@ -105,11 +105,31 @@ def test_heading_error_is_wrapped():
     assert m["heading_error"][0] == pytest.approx(2 * np.pi - 6.2)
 
 
-def test_yaw_of_quat_on_random_rotations():
-    rng = np.random.default_rng(1)
-    yaw, pitch, roll = rng.uniform(-np.pi, np.pi, 50), rng.uniform(-1.2, 1.2, 50), rng.uniform(-np.pi, np.pi, 50)
-    cy, sy, cp, sp, cr, sr = (f(a / 2) for a in (yaw, pitch, roll) for f in (np.cos, np.sin))
-    q = np.stack((sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-                  cr * cp * cy + sr * sp * sy), axis=1)
-    np.testing.assert_allclose(metrics.wrap_angle(metrics.yaw_of_quat(q) - yaw), 0.0, atol=1e-9)
-    np.testing.assert_allclose(metrics.yaw_of_quat(-q), metrics.yaw_of_quat(q), atol=1e-12)
+def _segment(final_error, heading_error, final_index):
+    return {"final_error": np.array(final_error, float), "heading_error": np.array(heading_error, float),
+            "time_to_reach": np.array([0.1, np.nan, 0.3]), "overshoots": np.array([0, 2, 1]),
+            "final_index": np.array(final_index)}
+
+
+def test_goal_success_needs_reach_no_fall_and_the_heading():
+    m = _segment([0.1, 0.1, 0.3], [0.1, 0.5, 0.1], [5, 5, 5])
+    np.testing.assert_array_equal(metrics.goal_success(m, np.array([False, False, False]), 0.25), [True, True, False])
+    np.testing.assert_array_equal(metrics.goal_success(m, np.array([True, False, False]), 0.25, 0.26),
+                                  [False, False, False])
+    empty = _segment([np.nan] * 3, [np.nan] * 3, [-1, -1, -1])
+    assert not metrics.goal_success(empty, np.zeros(3, bool), 0.25).any()
+
+
+def test_goal_summary_over_every_world_and_goal():
+    segments = [_segment([0.1, 0.2, np.nan], [0.1, np.nan, 0.3], [4, 4, -1]),
+                _segment([0.5, 0.3, 0.4], [0.2, 0.2, 0.2], [9, 9, 9])]
+    success = np.array([[True, False], [True, False], [False, False]])
+    s = metrics.goal_summary(segments, success, np.array([False, False, True]), heading=True)
+    assert s["success_rate"] == pytest.approx(2 / 6)
+    assert s["final_error_mean"] == pytest.approx(np.mean([0.1, 0.2, 0.5, 0.3, 0.4]))
+    assert s["reach_rate"] == pytest.approx(4 / 6) and s["time_to_reach_median"] == pytest.approx(0.2)
+    assert s["overshoots_mean"] == pytest.approx(1.0) and s["fall_fraction"] == pytest.approx(1 / 3)
+    assert s["heading_error_mean"] == pytest.approx(np.mean([0.1, 0.3, 0.2, 0.2, 0.2]))
+    never = [_segment([np.nan] * 3, [np.nan] * 3, [-1] * 3) | {"time_to_reach": np.full(3, np.nan)}]
+    s = metrics.goal_summary(never, np.zeros((3, 1), bool), np.zeros(3, bool))
+    assert s["final_error_mean"] is None and s["time_to_reach_median"] is None and "heading_error_mean" not in s

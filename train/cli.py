@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_profile_arguments(prof)
     prof.set_defaults(func=_profile)
 
-    from train.evaluate import add_parser as add_eval_parser
+    from train.evaluation.cli import add_parser as add_eval_parser
 
     add_eval_parser(sub)
     return parser

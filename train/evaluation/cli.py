@@ -1,0 +1,232 @@
+"""The ``csd eval`` command tree (:func:`add_parser`, which ``train.cli`` calls) and its commands."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib.util
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from csd import metrics
+from csd.config import existing_file, report_cpu_defaults, writable_folder
+from csd.envs import policy_dt
+from train.checkpoint import env_of, read_checkpoint, run_config
+from train.evaluation import coverage as cov
+from train.evaluation import goal as gl
+from train.evaluation import speed as sp
+from train.evaluation.compare import CURVE_TAGS, compare, training_curves
+from train.evaluation.export import export_run
+from train.evaluation.loading import CPU_MAX_WORLDS, load_run, open_run, require_latent_space, resolve_device
+from train.evaluation.rollouts import recording
+
+RECORD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+def _out(args: argparse.Namespace, default: Path | None = None) -> Path:
+    """The command's output folder (``--out``, else ``default``, else ``<run>/eval``), made and checked
+    before the command's rollouts, so none is lost to a folder that cannot be written; the device and
+    the checkpoint are checked first, so a wrong one leaves no folder behind, and the folders it makes
+    are noted in ``args.made_folders`` for :func:`_command` to remove again after an error."""
+    if getattr(args, "device", None):
+        resolve_device(args.device)
+    for checkpoint in [args.checkpoint] if getattr(args, "checkpoint", None) else getattr(args, "checkpoints", []):
+        existing_file(checkpoint, "checkpoint")
+    folder = Path(args.out) if args.out else default or Path(args.checkpoint).resolve().parent / "eval"
+    made = [p for p in (folder, *folder.parents) if not p.exists()]
+    folder = writable_folder(folder, "--out" if args.out else "the output folder (--out)")
+    args.made_folders = made
+    return folder
+
+
+def _command(func: Callable[[argparse.Namespace], None]) -> Callable[[argparse.Namespace], None]:
+    """An eval command with the checks and defaults every command shares: ``--record`` checked before any
+    work, CPU-sized defaults for the flags not given, and no empty output folder left behind by an error."""
+
+    @functools.wraps(func)
+    def run(args: argparse.Namespace) -> None:
+        record = getattr(args, "record", None)
+        if record:
+            if Path(record).suffix not in RECORD_SUFFIXES:
+                raise ValueError(f"--record {record}: a USD file name ends in {', '.join(RECORD_SUFFIXES)}")
+            writable_folder(Path(record).resolve().parent, "--record", create=False)
+        if getattr(args, "trajectories", 0) is None:
+            kind = torch.device(resolve_device(args.device)).type
+            args.trajectories = sp.TRAJECTORIES[kind]
+            if kind == "cpu":
+                report_cpu_defaults(f"csd eval {args.eval_command} on the CPU", {"--trajectories": args.trajectories})
+        try:
+            func(args)
+        except BaseException:
+            for folder in getattr(args, "made_folders", []):  # innermost first; a folder with results stays
+                if any(folder.iterdir()):
+                    break
+                folder.rmdir()
+            raise
+
+    return run
+
+
+def _speed(args: argparse.Namespace) -> None:
+    out = _out(args)
+    run = open_run(args.checkpoint, args.device, args.num_envs, args.trajectories, args.steps)
+    with recording(args.record, run) as rec:
+        r = sp.evaluate_speed(run, out, args.trajectories, args.steps, args.bins, seed=args.seed, recorder=rec)
+    print(f"speed: mean {r['mean']:.3f} m/s, std {r['std']:.3f}, below {r['slow_threshold']} m/s: "
+          f"{r['fraction_below']:.1%} ({r['trajectories']} trajectories) → {out}")
+
+
+def _coverage(args: argparse.Namespace) -> None:
+    out = _out(args)
+    run = open_run(args.checkpoint, args.device, args.num_envs, args.directions * args.magnitudes, args.steps)
+    with recording(args.record, run) as rec:
+        r = cov.evaluate_coverage(run, out, args.directions, args.magnitudes, args.steps, args.cell, rec)
+    print(f"coverage: {r['occupied_cells']} cells, distance mean {r['distance_mean']:.2f} m, "
+          f"max {r['distance_max']:.2f} m → {out}")
+
+
+def _goal(args: argparse.Namespace) -> None:
+    loaded = read_checkpoint(args.checkpoint)
+    cfg = run_config(loaded, args.checkpoint)
+    require_latent_space(cfg, args.checkpoint)
+
+    def goals(has_heading: bool) -> np.ndarray:
+        return gl.goal_sets(cfg.skill.skill_dim, has_heading, args.checkpoint, args.goals, args.sequence,
+                            args.random_goals, args.sequence_length, args.ring, args.goal_distance, args.goal_extent,
+                            args.seed)
+
+    # The world and goal counts size the env, before it tells whether its state has a heading.
+    worlds, per_world, _ = goals(True).shape
+    steps_per_goal = max(1, round(args.goal_time / policy_dt(cfg, *env_of(loaded)))) if args.goal_time \
+        else cfg.env.episode_length
+    if args.steps:
+        steps_per_goal = max(1, args.steps // per_world)
+    out = _out(args)
+    run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world)
+    with recording(args.record, run) as rec:
+        r = gl.evaluate_goal(run, out, goals(run.env.heading_field is not None), steps_per_goal * run.dt, args.switch,
+                             args.open_loop, args.reach_radius, args.heading_tolerance, rec)
+    s = r["summary"]
+    err = "-" if s["final_error_mean"] is None else f"{s['final_error_mean']:.3f} m"
+    print(f"goal: success {s['success_rate']:.1%}, final error {err}, overshoots {s['overshoots_mean']:.2f}, "
+          f"falls {s['fall_fraction']:.1%} → {out}")
+
+
+def _compare(args: argparse.Namespace) -> None:
+    out = _out(args, Path("eval-compare"))
+    compare(args.checkpoints, args.labels, out, args.device, args.num_envs, args.steps, args.trajectories, args.xy,
+            args.xy_extent)
+
+
+def _curves(args: argparse.Namespace) -> None:
+    out = _out(args, Path("eval-curves"))
+    curves = training_curves(args.runs, args.labels, out)
+    for label, c in curves.items():
+        mean, top = (v[np.isfinite(v)][-1] for v in (c[CURVE_TAGS[0]], c[CURVE_TAGS[1]]))
+        print(f"{label}: {len(c['env_steps'])} iterations ({c['no_episode_end']} with no finished episode), "
+              f"{c['env_steps'][-1]:.3g} env steps, last distance mean {mean:.2f} m, max {top:.2f} m")
+    print(f"→ {out}")
+
+
+def _export(args: argparse.Namespace) -> None:
+    missing = [name for name in ("onnx", "onnxruntime") if importlib.util.find_spec(name) is None]
+    if missing:
+        raise ValueError(f"csd eval export needs the package{'s' if len(missing) > 1 else ''} {' and '.join(missing)}: "
+                         f"pip install {' '.join(missing)}")
+    require_latent_space(run_config(read_checkpoint(args.checkpoint), args.checkpoint), args.checkpoint)
+    out = _out(args, Path(args.checkpoint).resolve().parent / "export")
+    run = load_run(args.checkpoint, args.device, 1)
+    info = export_run(run, out)
+    worst = max(info["onnx_max_abs_error"].values())
+    print(f"exported policy, encoder and goal policy to {out} (ONNX vs torch max |Δ| {worst:.2e})")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``csd eval`` command tree."""
+    ev = sub.add_parser("eval", help="evaluate a checkpoint: speed, coverage, goal tracking, comparison, export")
+    ev_sub = ev.add_subparsers(dest="eval_command", required=True)
+    trajectories = f"(default: {sp.TRAJECTORIES['cuda']}; {sp.TRAJECTORIES['cpu']} on the CPU)"
+
+    def common(p: argparse.ArgumentParser, checkpoint: bool = True) -> None:
+        if checkpoint:
+            p.add_argument("--checkpoint", required=True, help="checkpoint file (model_<k>.pt of a run)")
+        p.add_argument("--device", default="auto", help="cuda:N, cpu, or auto (default: auto)")
+        p.add_argument("--out", default=None, help="output folder (default: <run>/eval)")
+        p.add_argument("--num-envs", type=int, default=None,
+                       help=f"parallel worlds (default: one per rollout, up to the run's num_envs; {CPU_MAX_WORLDS} on CPU)")
+        p.add_argument("--steps", type=int, default=None, help="policy steps per rollout (default: the run's episode)")
+
+    def record(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--record", default=None, metavar="FILE.usd",
+                       help="write the (first batch of the) rollout as time-sampled USD (ANYmal env only)")
+
+    p = ev_sub.add_parser("speed", help="histogram of the episode-mean base speed under uniform skills (Fig. 2)")
+    common(p)
+    record(p)
+    p.add_argument("--trajectories", type=int, default=None, help=f"episodes {trajectories}")
+    p.add_argument("--bins", type=int, default=sp.BINS,
+                   help=f"equal bins over 0–{sp.MAX_SPEED:g} m/s (default: {sp.BINS})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the skill draws (default: 0)")
+    p.set_defaults(func=_speed)
+
+    p = ev_sub.add_parser("coverage", help="skills on a circle with varying magnitude: paths, cells, distances")
+    common(p)
+    record(p)
+    p.add_argument("--directions", type=int, default=cov.DIRECTIONS, help=f"skill directions (default: {cov.DIRECTIONS})")
+    p.add_argument("--magnitudes", type=int, default=cov.MAGNITUDES,
+                   help=f"magnitudes from R/M to R (default: {cov.MAGNITUDES})")
+    p.add_argument("--cell", type=float, default=cov.CELL, help=f"coverage cell size [m] (default: {cov.CELL:g})")
+    p.set_defaults(func=_coverage)
+
+    p = ev_sub.add_parser("goal", help="zero-shot goal tracking with z_des = φ(s_des) − φ(s_t)")
+    common(p)
+    record(p)
+    p.add_argument("--goals", default=None, help="CSV file with header x,y or x,y,yaw (default: a ring of goals)")
+    p.add_argument("--sequence", action="store_true", help="the file's goals are one sequence for one world")
+    p.add_argument("--random-goals", type=int, default=0, help="this many worlds with random goals instead")
+    p.add_argument("--sequence-length", type=int, default=1, help="successive random goals per world (default: 1)")
+    p.add_argument("--ring", type=int, default=gl.RING, help=f"goals on the default ring (default: {gl.RING})")
+    p.add_argument("--goal-distance", type=float, default=gl.RING_DISTANCE,
+                   help=f"ring radius [m] (default: {gl.RING_DISTANCE:g})")
+    p.add_argument("--goal-extent", type=float, default=gl.GOAL_EXTENT,
+                   help=f"random goals within this distance of the spawn (and beyond {gl.GOAL_MIN_DISTANCE} m) [m] "
+                        f"(default: {gl.GOAL_EXTENT:g})")
+    p.add_argument("--goal-time", type=float, default=None, help="seconds per goal (default: one training episode)")
+    p.add_argument("--switch", choices=("time", "reach"), default="time",
+                   help="next goal after --goal-time, or as soon as the current one is reached (default: time)")
+    p.add_argument("--open-loop", action="store_true", help="keep z_des from the step a goal becomes active")
+    p.add_argument("--reach-radius", type=float, default=metrics.REACH_RADIUS,
+                   help=f"reach tolerance [m] (default: {metrics.REACH_RADIUS})")
+    p.add_argument("--heading-tolerance", type=float, default=metrics.HEADING_TOLERANCE,
+                   help=f"heading tolerance [rad] (default: {metrics.HEADING_TOLERANCE})")
+    p.add_argument("--seed", type=int, default=0, help="seed of random goals (default: 0)")
+    p.set_defaults(func=_goal)
+
+    p = ev_sub.add_parser("compare", help="speed, coverage and goal metrics of several checkpoints side by side")
+    p.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint files")
+    p.add_argument("--labels", nargs="+", default=None, help="one label per checkpoint (default: run folder names)")
+    p.add_argument("--trajectories", type=int, default=None, help=f"speed episodes per run {trajectories}")
+    p.add_argument("--xy", action="store_true",
+                   help="also compare_xy.png: every run's coverage XY paths on one fixed, shared axis scale")
+    p.add_argument("--xy-extent", type=float, default=None,
+                   help="± axis limit of compare_xy.png [m] (default: the farthest any run got from the origin, rounded up)")
+    common(p, checkpoint=False)
+    p.set_defaults(func=_compare)
+
+    p = ev_sub.add_parser("curves", help="mean and max travelled distance over training, from the runs' logs")
+    p.add_argument("--runs", nargs="+", required=True, help="run directories (with config.json and TensorBoard logs)")
+    p.add_argument("--labels", nargs="+", default=None, help="one label per run (default: folder names)")
+    p.add_argument("--out", default=None, help="output folder (default: eval-curves)")
+    p.set_defaults(func=_curves)
+
+    p = ev_sub.add_parser("export", help="policy, encoder and goal controller to ONNX and TorchScript")
+    p.add_argument("--checkpoint", required=True, help="checkpoint file")
+    p.add_argument("--device", default="cpu", help="device to load on (exports are CPU; default: cpu)")
+    p.add_argument("--out", default=None, help="output folder (default: <run>/export)")
+    p.set_defaults(func=_export)
+
+    for command in ev_sub.choices.values():
+        command.set_defaults(func=_command(command.get_default("func")))

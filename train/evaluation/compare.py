@@ -1,0 +1,136 @@
+"""``csd eval compare`` (speed, coverage and goal metrics of several checkpoints side by side) and ``csd eval
+curves`` (the travelled distance over training, from the runs' TensorBoard logs)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from csd.config import TrainConfig, load
+from train.evaluation.coverage import DIRECTIONS, MAGNITUDES, evaluate_coverage
+from train.evaluation.goal import RING, RING_DISTANCE, evaluate_goal, ring_goals
+from train.evaluation.loading import open_run
+from train.evaluation.rollouts import write_json
+from train.evaluation.speed import TRAJECTORIES, evaluate_speed
+from train.runner import ITERATION_TAG
+
+COMPARE_COLUMNS = ("speed_mean", "speed_std", "slow_fraction", "occupied_cells", "distance_mean", "distance_max",
+                   "goal_success_rate", "goal_final_error", "goal_overshoots")
+CURVE_TAGS = ("episode/distance_mean", "episode/distance_max")
+
+
+def _check_labels(labels: list[str], items: list[str], what: str, hint: str = "") -> None:
+    if len(labels) != len(items):
+        raise ValueError(f"--labels: {len(labels)} labels for {len(items)} {what}")
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"--labels must be distinct, got {labels}{hint}")
+
+
+def compare(checkpoints: list[str], labels: list[str] | None, out: Path, device: str = "auto",
+            num_envs: int | None = None, steps: int | None = None, trajectories: int = TRAJECTORIES["cuda"],
+            xy: bool = False, xy_extent: float | None = None) -> dict:
+    """Speed, coverage and (ring) goal metrics of each checkpoint → ``compare.json``, ``compare.png``, and one
+    folder of per-run results per label. Runs without a latent space (ASE, CASSI, DOMiNiC) have no goal metrics.
+    Each checkpoint is loaded once, into as many worlds as its largest evaluation needs.
+
+    ``xy``: also ``compare_xy.png``, the coverage XY paths of every run on one fixed ±``xy_extent`` [m] scale
+    (default: the farthest any run got from the origin, rounded up to the metre), as the paper's XY comparison.
+    """
+    from tools import plots
+
+    labels = labels or [Path(c).parent.name or Path(c).stem for c in checkpoints]
+    _check_labels(labels, checkpoints, "checkpoints")
+    if xy_extent is not None and not xy_extent > 0:
+        raise ValueError(f"--xy-extent must be > 0, got {xy_extent}")
+    ring = ring_goals(RING, RING_DISTANCE, False)[:, None]
+    table, histograms, paths = {}, {}, {}
+    for label, checkpoint in zip(labels, checkpoints):
+        run = open_run(checkpoint, device, num_envs, max(trajectories, DIRECTIONS * MAGNITUDES, len(ring)), steps)
+        speed = evaluate_speed(run, out / label, trajectories, steps)
+        coverage = evaluate_coverage(run, out / label, steps=steps)
+        paths[label] = {"xy": coverage["xy"], "valid": coverage["valid"], "skills": coverage["skills"],
+                        "radius": run.radius, "discrete": run.prior.discrete}
+        goal = {"success_rate": None, "final_error_mean": None, "overshoots_mean": None}
+        if run.latent_space:
+            goal = evaluate_goal(run, out / label, ring, goal_time=steps * run.dt if steps else None)["summary"]
+        del run
+        histograms[label] = speed["histogram"]
+        table[label] = {
+            "checkpoint": checkpoint, "method": speed["method"], "speed_mean": speed["mean"], "speed_std": speed["std"],
+            "slow_fraction": speed["fraction_below"], "occupied_cells": coverage["occupied_cells"],
+            "distance_mean": coverage["distance_mean"], "distance_max": coverage["distance_max"],
+            "goal_success_rate": goal["success_rate"], "goal_final_error": goal["final_error_mean"],
+            "goal_overshoots": goal["overshoots_mean"],
+        }
+    result = {"columns": list(COMPARE_COLUMNS), "table": table}
+    if xy:
+        if xy_extent is None:
+            reached = [np.linalg.norm(p["xy"][p["valid"]], axis=-1).max(initial=0.0) for p in paths.values()]
+            xy_extent = float(max(1.0, math.ceil(max(reached))))
+        result["xy_extent"] = xy_extent
+        plots.xy_comparison(out / "compare_xy.png", paths, xy_extent)
+    write_json(out / "compare.json", result)
+    plots.comparison(out / "compare.png", histograms, table, ["occupied_cells", "distance_mean", "goal_success_rate"])
+    print(format_table(table))
+    return result
+
+
+def format_table(table: dict[str, dict]) -> str:
+    """The comparison as aligned text, one row per run."""
+    cols = list(COMPARE_COLUMNS)
+    rows = [["run", *cols]]
+    for label, row in table.items():
+        rows.append([label, *("-" if row.get(c) is None else f"{row[c]:.3g}" for c in cols)])
+    widths = [max(len(r[i]) for r in rows) for i in range(len(cols) + 1)]
+    return "\n".join("  ".join(v.rjust(w) for v, w in zip(r, widths)) for r in rows)
+
+
+def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict:
+    """Scalars ``tags`` of a run's TensorBoard log against env steps → ``{"env_steps": (n,), tag: (n,)}``, over
+    every logged iteration: NaN where no episode ended in an iteration (``no_episode_end`` counts those).
+
+    Env steps per iteration are ``num_envs × num_steps_per_env`` of the run's ``config.json`` (one process;
+    a torchrun run logs rank 0's worlds only). A run resumed in several pieces has several event files:
+    they are read together, and a later file's value wins for an iteration logged twice.
+    """
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir = Path(run_dir)
+    cfg = load(TrainConfig, run_dir / "config.json")
+    events = sorted(run_dir.glob("events.out.tfevents.*"), key=lambda f: f.stat().st_mtime)
+    if not events:
+        raise FileNotFoundError(f"{run_dir}: no TensorBoard event file (events.out.tfevents.*)")
+    values: dict[str, dict[int, float]] = {tag: {} for tag in (*tags, ITERATION_TAG)}
+    for event in tqdm(events, desc=f"curves: {run_dir.name}", unit="file", dynamic_ncols=True):
+        acc = EventAccumulator(str(event), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in set(values) & set(acc.Tags()["scalars"]):
+            values[tag].update({e.step: e.value for e in acc.Scalars(tag)})
+    iterations = sorted(set().union(*(v.keys() for v in values.values())))
+    if not iterations:
+        raise ValueError(f"{run_dir}: its TensorBoard log has no csd training scalars ({ITERATION_TAG}, {', '.join(tags)})")
+    if not any(values[tag] for tag in tags):
+        raise ValueError(f"{run_dir}: no episode ended in its {len(iterations)} logged iterations, so there are no "
+                         f"travelled distances yet (episodes of {cfg.env.episode_length} steps, "
+                         f"{cfg.ppo.num_steps_per_env} steps per iteration)")
+    frames = cfg.env.num_envs * cfg.ppo.num_steps_per_env
+    curves = {"env_steps": (np.asarray(iterations) + 1) * frames, "method": cfg.objective.method,
+              "no_episode_end": sum(i not in values[tags[0]] for i in iterations)}
+    for tag in tags:
+        curves[tag] = np.asarray([values[tag].get(i, np.nan) for i in iterations])
+    return curves
+
+
+def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path) -> dict:
+    """Travelled-distance curves of several runs → ``curves.json``, ``curves.png``."""
+    from tools import plots
+
+    labels = labels or [Path(r).resolve().name for r in run_dirs]
+    _check_labels(labels, run_dirs, "runs", " (runs in folders of one name need --labels)")
+    curves = {label: read_curves(run) for label, run in zip(labels, run_dirs)}
+    write_json(out / "curves.json", curves)
+    plots.distance_curves(out / "curves.png", curves, CURVE_TAGS)
+    return curves

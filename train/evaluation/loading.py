@@ -1,0 +1,148 @@
+"""A checkpoint turned into a run ready for inference: its config, an env of its kind and the networks."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from rsl_rl.env import VecEnv
+from rsl_rl.models import MLPModel
+from torch import nn
+
+from csd.config import TrainConfig, check_device
+from csd.envs import build_env
+from csd.objectives import objective_class, skill_prior
+from csd.skills import SkillPrior
+from train.checkpoint import env_of, read_checkpoint, run_config
+from train.evaluation.rollouts import SkillWriter
+
+CPU_MAX_WORLDS = 64
+"""Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
+
+
+@dataclass
+class LoadedRun:
+    """A checkpoint ready for inference: its config, an env of its kind and the deterministic actor and φ.
+
+    Attributes:
+        path: the checkpoint file.
+        config: the run's resolved :class:`TrainConfig`.
+        env: the env (``num_envs`` worlds, episodes of ``env.max_episode_length`` steps).
+        actor: the policy (``actor(obs)`` is the deterministic action).
+        encoder: the method's encoder (φ for ours, lsd and metra).
+        device: torch (and warp) device.
+        iteration: training iterations of the checkpoint.
+    """
+
+    path: Path
+    config: TrainConfig
+    env: VecEnv
+    actor: MLPModel
+    encoder: nn.Module
+    device: str
+    iteration: int
+
+    @property
+    def prior(self) -> SkillPrior:
+        """The run's skill distribution (a checkpoint from before skill priors: the paper's disc)."""
+        return skill_prior(self.config.skill, self.config.objective.method)
+
+    @property
+    def skill_dim(self) -> int:
+        """The width of z (the number of skills for discrete skills)."""
+        return self.prior.width
+
+    @property
+    def radius(self) -> float:
+        return self.prior.radius
+
+    @property
+    def latent_space(self) -> bool:
+        """Whether φ maps states into a latent space whose displacements are skills (Ours, LSD, METRA)."""
+        return objective_class(self.config.objective.method).latent_space
+
+    @property
+    def dt(self) -> float:
+        return float(self.env.dt)
+
+    @property
+    def position_columns(self) -> tuple[int, int]:
+        s = self.env.state_slices[self.env.position_field]
+        return s.start, s.stop
+
+    @property
+    def quat_columns(self) -> tuple[int, int] | None:
+        if self.env.heading_field is None:
+            return None
+        s = self.env.state_slices[self.env.heading_field]
+        return s.start, s.stop
+
+    @property
+    def policy_dim(self) -> int:
+        """Width of the policy observation without z."""
+        return int(self.env.get_observations()["policy"].shape[-1]) - self.skill_dim
+
+    def describe(self) -> dict:
+        c = self.config
+        return {"checkpoint": str(self.path), "iteration": self.iteration, "method": c.objective.method,
+                "prior": c.skill.skill_prior, "skill_distribution": self.prior.distribution,
+                "encoder_input": c.skill.encoder_input,
+                "variant": c.variant, "env": self.env.kind, "skill_dim": self.skill_dim, "skill_radius": self.radius,
+                "device": self.device, "num_envs": int(self.env.num_envs), "dt": self.dt}
+
+
+def resolve_device(device: str) -> str:
+    if device == "auto":
+        return "cuda:0" if torch.cuda.is_available() else "cpu"
+    return check_device(device, "--device")
+
+
+def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
+    """A ValueError naming the method unless the run's φ is a latent space to invert (goal tracking, export)."""
+    method = cfg.objective.method
+    if not objective_class(method).latent_space:
+        kind = "discrete skills" if skill_prior(cfg.skill, method).discrete else "encoder of transitions, not states,"
+        raise ValueError(f"{checkpoint} is a {method} run, whose {kind} give no latent space φ to invert for goal "
+                         "tracking (ours, lsd and metra have one)")
+
+
+def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None = None,
+             episode_length: int | None = None) -> LoadedRun:
+    """Build the env of a checkpoint's run (``num_envs`` worlds, episodes of ``episode_length`` steps; defaults:
+    the run's) and load the actor and φ into it. A checkpoint whose networks do not fit the env it describes is
+    refused with the mismatching fields named (``SkillRunner.load``)."""
+    from train.runner import SkillRunner
+
+    path = Path(checkpoint)
+    loaded = read_checkpoint(path)
+    cfg = run_config(loaded, path)
+    device = resolve_device(device)
+    n = int(num_envs if num_envs is not None else cfg.env.num_envs)
+    length = int(episode_length if episode_length is not None else cfg.env.episode_length)
+    if n <= 0 or length <= 0:
+        raise ValueError(f"--num-envs and --steps must be > 0, got {n} and {length}")
+    env_cfg = dataclasses.replace(cfg.env, num_envs=n, episode_length=length)
+    cfg = dataclasses.replace(cfg, env=env_cfg, device=device)
+    env = build_env(cfg, device, *env_of(loaded))
+    env.set_skill_sampler(SkillWriter(torch.zeros(n, skill_prior(cfg.skill, cfg.objective.method).width, device=device)))
+    # rsl-rl prints the networks when it builds them; evaluation output stays the results alone.
+    with contextlib.redirect_stdout(io.StringIO()):
+        runner = SkillRunner(env, cfg, None, device)
+    runner.load(path, load_cfg={"actor": True, "encoder": True}, loaded=loaded)
+    runner.alg.eval_mode()
+    return LoadedRun(path, cfg, env, runner.alg.get_policy(), runner.alg.encoder, device, int(loaded.get("iter", 0)))
+
+
+def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: int, steps: int | None) -> LoadedRun:
+    """:func:`load_run` with as many worlds as rollouts (capped by the run's ``num_envs``, or by
+    :data:`CPU_MAX_WORLDS` on the CPU) unless ``num_envs`` is given."""
+    device = resolve_device(device)
+    if num_envs is None:
+        loaded = read_checkpoint(checkpoint)
+        cap = int(loaded["config"]["env"]["num_envs"]) if device != "cpu" else CPU_MAX_WORLDS
+        num_envs = max(1, min(count, cap))
+    return load_run(checkpoint, device, num_envs, steps)

@@ -1,0 +1,238 @@
+"""Rollouts of a loaded run: episodes with skills set from outside, what the states hold, the results files."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+from tqdm import tqdm
+
+from csd.goal import yaw_of_quat
+
+if TYPE_CHECKING:
+    from train.evaluation.loading import LoadedRun
+
+SkillFn = Callable[[int, torch.Tensor], torch.Tensor | None]
+"""``fn(step, state)`` → the skills (N, d) to use from this step on, or ``None`` to keep the current ones."""
+
+
+class SkillWriter:
+    """Skill hook that writes the skills it holds (``self.z``, (N, d)) into the env's z for the masked worlds.
+
+    Installing it with ``env.set_skill_sampler`` writes all worlds and re-packs the observations at once,
+    which is how an evaluation sets z every step without resetting a world; worlds that reset
+    mid-rollout get the same skills again.
+    """
+
+    def __init__(self, z: torch.Tensor) -> None:
+        self.z = z
+
+    def __call__(self, reset_mask: torch.Tensor, z: torch.Tensor) -> None:
+        z.copy_(torch.where(reset_mask[:, None].to(torch.bool), self.z.to(z.dtype), z))
+
+
+def set_skills(env: VecEnv, writer: SkillWriter, z: torch.Tensor) -> TensorDict:
+    """Write ``z`` (N, d) into every world's skill and return the re-packed observations."""
+    writer.z = z
+    env.set_skill_sampler(writer)
+    return env.get_observations()
+
+
+class UsdRecorder:
+    """Time-sampled USD of the env's Newton scene through ``newton.viewer.ViewerUSD``, one frame per policy step."""
+
+    def __init__(self, path: str | Path, run: LoadedRun) -> None:
+        if run.env.scene is None:
+            raise ValueError(f"--record {path}: recording needs the Newton scene (the ANYmal env); "
+                             f"{run.path} is a {run.env.kind} run")
+        from newton.viewer import ViewerUSD
+
+        self.path = Path(path)
+        self.scene = run.env.scene
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.viewer = ViewerUSD(str(path), fps=max(1, round(1.0 / run.dt)), num_frames=None)
+            self.viewer.set_model(self.scene.model)
+        except Exception as e:
+            raise ValueError(f"--record {path}: cannot write the USD file: {e}") from e
+
+    def frame(self, time: float) -> None:
+        self.viewer.begin_frame(time)
+        self.viewer.log_state(self.scene.state)
+        self.viewer.end_frame()
+
+    def close(self) -> None:
+        self.viewer.close()
+
+
+@contextlib.contextmanager
+def recording(path: str | None, run: LoadedRun) -> Iterator[UsdRecorder | None]:
+    """A :class:`UsdRecorder` to ``path`` for the block (none without a path), closed and announced after it."""
+    recorder = UsdRecorder(path, run) if path else None
+    try:
+        yield recorder
+    finally:
+        if recorder is not None:
+            recorder.close()
+            print(f"wrote {recorder.path}")
+
+
+@dataclass
+class Rollout:
+    """One batch of episodes, on the host.
+
+    Attributes:
+        states: (N, T + 1, S) float32 raw states s_0 … s_T (s_{t+1} is the successor before any reset).
+        skills: (N, T, d) float32 skill in use at each step.
+        valid: (N, T + 1) bool, False from the first sample after a world's episode ended.
+        fell: (N,) bool, the episode ended before the last step (a termination, not a time-out).
+        dt: [s] policy step.
+    """
+
+    states: np.ndarray
+    skills: np.ndarray
+    valid: np.ndarray
+    fell: np.ndarray
+    dt: float
+
+    def select(self, count: int) -> Rollout:
+        return Rollout(self.states[:count], self.skills[:count], self.valid[:count], self.fell[:count], self.dt)
+
+    @staticmethod
+    def concat(parts: list[Rollout]) -> Rollout:
+        return Rollout(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("states", "skills", "valid", "fell")),
+                       parts[0].dt)
+
+
+def progress(desc: str, batches: int, steps: int, worlds: int) -> tqdm:
+    """The progress bar (on stderr) of ``batches`` rollouts of ``steps`` steps in ``worlds`` worlds."""
+    return tqdm(total=batches * steps, desc=f"{desc}: {batches} batch{'es' if batches > 1 else ''} of {worlds} worlds",
+                unit="step", dynamic_ncols=True)
+
+
+def rollout(run: LoadedRun, steps: int, skill_fn: SkillFn, recorder: UsdRecorder | None = None,
+            bar: tqdm | None = None) -> Rollout:
+    """One episode of ``steps`` policy steps in every world from a fresh reset; ``skill_fn`` sets the skills;
+    ``bar`` advances by one per step."""
+    env, N = run.env, run.env.num_envs
+    writer = SkillWriter(torch.zeros(N, run.skill_dim, device=run.device))
+    with torch.inference_mode():
+        env.reset()
+        obs = env.get_observations()
+        states, skills, valid = [obs["state"].clone()], [], [torch.ones(N, dtype=torch.bool, device=run.device)]
+        alive = torch.ones(N, dtype=torch.bool, device=run.device)
+        fell = torch.zeros(N, dtype=torch.bool, device=run.device)
+        if recorder is not None:
+            recorder.frame(0.0)
+        for t in range(steps):
+            z = skill_fn(t, obs["state"])
+            if z is not None:
+                obs = set_skills(env, writer, z)
+            skills.append(obs["skill"].clone())
+            obs, _, dones, extras = env.step(run.actor(obs))
+            states.append(extras["next_state"].clone())
+            valid.append(alive.clone())
+            done = dones > 0
+            time_out = extras["time_outs"] > 0
+            fell |= done & ~time_out & alive
+            alive &= ~done
+            if recorder is not None:
+                recorder.frame((t + 1) * run.dt)
+            if bar is not None:
+                bar.update()
+        return Rollout(
+            torch.stack(states, 1).float().cpu().numpy(), torch.stack(skills, 1).float().cpu().numpy(),
+            torch.stack(valid, 1).cpu().numpy(), fell.cpu().numpy(), run.dt,
+        )
+
+
+def padded(rows: np.ndarray | torch.Tensor, count: int) -> np.ndarray | torch.Tensor:
+    """``rows`` (M ≤ count, …) filled up to ``count`` rows with its first rows (a batch of every world)."""
+    if len(rows) == count:
+        return rows
+    fill = rows[np.arange(count - len(rows)) % len(rows)]
+    return torch.cat((rows, fill)) if isinstance(rows, torch.Tensor) else np.concatenate((rows, fill))
+
+
+def rollout_skills(run: LoadedRun, skills: torch.Tensor, steps: int, recorder: UsdRecorder | None = None,
+                   desc: str = "rollouts") -> Rollout:
+    """Episodes with fixed skills (M, d), in batches of the env's worlds (the last batch is padded), under a
+    progress bar named ``desc``."""
+    N, parts = run.env.num_envs, []
+    starts = range(0, skills.shape[0], N)
+    with progress(desc, len(starts), steps, N) as bar:
+        for start in starts:
+            chunk = skills[start:start + N]
+            z = padded(chunk, N).to(run.device)
+            parts.append(rollout(run, steps, lambda t, state, z=z: z if t == 0 else None,
+                                 recorder if start == 0 else None, bar).select(chunk.shape[0]))
+    return Rollout.concat(parts)
+
+
+def _columns(states: np.ndarray, s: slice | tuple[int, int]) -> np.ndarray:
+    a, b = (s.start, s.stop) if isinstance(s, slice) else s
+    return states[..., a:b]
+
+
+def base_xy(run: LoadedRun, states: np.ndarray) -> np.ndarray:
+    """(…, 2) [m] base x, y (world-origin frame) of raw states."""
+    p0, _ = run.position_columns
+    return states[..., p0:p0 + 2]
+
+
+def base_velocity(run: LoadedRun, r: Rollout) -> np.ndarray:
+    """(N, T + 1, k) [m/s]: the ANYmal's base linear velocity (base frame), the point mass's finite-differenced velocity."""
+    if "base_lin_vel" in run.env.state_slices:
+        return _columns(r.states, run.env.state_slices["base_lin_vel"])
+    p = _columns(r.states, run.position_columns)
+    v = np.zeros_like(p)
+    v[:, 1:] = (p[:, 1:] - p[:, :-1]) / r.dt
+    return v
+
+
+def base_yaw(run: LoadedRun, states: np.ndarray) -> np.ndarray | None:
+    """(…,) [rad] base yaw of raw states, ``None`` for an env without a heading."""
+    q = run.quat_columns
+    return None if q is None else yaw_of_quat(torch.from_numpy(_columns(states, q)).double()).numpy()
+
+
+def latents(run: LoadedRun, states: np.ndarray, batch: int = 65536) -> np.ndarray:
+    """φ of raw states (…, S) → (…, d), evaluated on the run's device in batches."""
+    flat = states.reshape(-1, states.shape[-1])
+    out = []
+    with torch.inference_mode():
+        for i in range(0, flat.shape[0], batch):
+            out.append(run.encoder(torch.from_numpy(flat[i:i + batch]).to(run.device)).float().cpu().numpy())
+    return np.concatenate(out).reshape(*states.shape[:-1], -1)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def write_json(path: Path, data: dict) -> Path:
+    """JSON with NaN/inf written as null (plain JSON has no NaN)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+    return path
