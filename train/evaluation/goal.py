@@ -15,8 +15,8 @@ from csd import metrics
 from csd.config import existing_file
 from csd.goal import GoalController
 from train.evaluation.loading import LoadedRun, require_latent_space
-from train.evaluation.rollouts import (SkillFn, UsdRecorder, base_velocity, base_xy, base_yaw, padded, progress,
-                                       rollout, Rollout, write_json)
+from train.evaluation.rollouts import (Rollout, SkillFn, UsdRecorder, base_velocity, base_xy, base_yaw, padded,
+                                       progress, rollout, write_json)
 
 RING, RING_DISTANCE = 8, 2.0
 """The default goals: this many on a circle of this radius [m] around the spawn."""
