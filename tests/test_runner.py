@@ -155,7 +155,7 @@ def test_mismatched_checkpoint_is_refused_by_name_and_nothing_is_overwritten(tmp
 
 
 def test_a_checkpoint_from_before_skill_priors_resumes_and_evaluates_as_the_paper_prior(tmp_path):
-    from train.evaluate import load_run
+    from train.evaluation.loading import load_run
 
     run = train(_cfg(tmp_path / "run", iterations=2), env=_env())
     old = torch.load(run / "model_2.pt", weights_only=False)
@@ -310,7 +310,7 @@ def test_a_flag_that_changes_the_run_is_refused_on_resume_by_name(tmp_path, poin
 
 
 def test_every_bad_checkpoint_kind_is_refused_by_name_before_the_env_is_built(tmp_path, point_mass_cli, capsys):
-    from train.evaluate import inference_checkpoint
+    from train.evaluation.export import inference_checkpoint
 
     good = train(_cfg(tmp_path / "run", iterations=1), env=_env()) / "model_1.pt"
     data = good.read_bytes()
