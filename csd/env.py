@@ -18,6 +18,8 @@ Nothing in the step reads device memory on the host.
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
+from types import SimpleNamespace
 
 import torch
 import warp as wp
@@ -30,6 +32,14 @@ from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
+from kernels.layout import NUM_JOINTS, NUM_LEGS
+from kernels.model import Model
+
+# The buffers that carry an episode from one step to the next (the rest are rewritten before they are
+# read): with the scene's state, what state_dict() saves.
+_CARRIED = ("actions", "prev_actions", "prev_joint_vel", "feet_air_time", "episode_sums", "episode_length",
+            "reset_count", "nonfinite_count", "spawn_xy")
+
 
 class AnymalEnv(VecEnv):
     """N ANYmal-C worlds on flat ground, stepped at 50 Hz with a 400 Hz PD loop.
@@ -53,13 +63,12 @@ class AnymalEnv(VecEnv):
         self.cfg = cfg
         self.device = check_device(device)
         self.num_envs = cfg.num_envs
-        self.num_actions = 12
+        self.num_actions = NUM_JOINTS
         self.max_episode_length = cfg.episode_length
         self.skill_dim = skill_dim
         self.dt = cfg.control.dt
         self.reward_terms = rewards.TERMS
         self.state_slices = obs_k.slices(obs_k.STATE_FIELDS)
-        self._seed = seed
         self._skill_hook: SkillHook | None = None
         self._parity = 0
         dev = self._wp_device = wp.get_device(device)
@@ -70,69 +79,64 @@ class AnymalEnv(VecEnv):
                 f"ControlConfig.sim_dt: {cfg.control.sim_dt} s differs from the scene's physics step "
                 f"{s.physics_dt} s ({s.usd_path})"
             )
-        W, d = self.num_envs, skill_dim
+        W = self.num_envs
         robot = s.robot
-        self._joint_vel_limit = min(robot.joint(n).velocity for n in robot.joint_order)
-        self._base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
 
         def zeros(shape, dtype=wp.float32):
             return wp.zeros(shape, dtype=dtype, device=dev)
 
-        # Shapes and units of every buffer are documented in the kernels that write them.
-        self._actions = zeros((W, 12))
-        self._prev_actions = zeros((W, 12))
-        self._q_target = zeros((W, 12))
-        self._tau = zeros((W, 12))
-        self._prev_joint_vel = zeros((W, 12))
-        self._feet_air_time = zeros((W, 4))
-        self._projected_gravity = zeros((W, 3))
-        self._base_lin_vel = zeros((W, 3))
-        self._base_ang_vel = zeros((W, 3))
-        self._terms = zeros((W, rewards.NUM_TERMS))
-        self._reward = zeros(W)
-        self._episode_sums = zeros((W, rewards.NUM_TERMS))
-        self._episode_length = zeros(W, wp.int32)
-        self._done = zeros(W)
-        self._time_out = zeros(W)
-        self._reset_mask = zeros(W, wp.bool)
-        self._nonfinite_count = zeros(1, wp.int32)
-        self._reset_count = zeros(W, wp.int32)
-        self._origin_xy = zeros((W, 2))
-        self._spawn_xy = zeros((W, 2))
-        # One skill buffer per observation set: a reset's new skill must not reach the TensorDict
-        # rsl-rl still holds for the step that ended the episode.
-        self._skills = [zeros((W, d)) for _ in range(2)]
-        self._next_state = zeros((W, obs_k.STATE_DIM))
-        self._obs = [
-            {
-                "policy": zeros((W, obs_k.POLICY_DIM + d)),
-                "critic": zeros((W, obs_k.CRITIC_DIM + d)),
-                "state": zeros((W, obs_k.STATE_DIM)),
-            }
-            for _ in range(2)
-        ]
-        self._q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
-        self._weights = wp.array(
-            rewards.weight_vector(cfg.reward_terms, cfg.reward_weights, self.dt), dtype=wp.float32, device=dev
+        c = cfg.control
+        self.m = m = Model()
+        m.q_index, m.qd_index = s.joint_q_index, s.joint_qd_index
+        m.q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
+        m.base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
+        m.origin_xy = zeros((W, 2))
+        m.action_scale, m.kp, m.kd, m.effort_limit = c.action_scale, c.kp, c.kd, c.effort_limit
+        m.dt = self.dt
+        m.contact_threshold = cfg.contact_threshold
+        m.weights = wp.array(rewards.weight_vector(cfg.reward_terms, cfg.reward_weights, self.dt), dtype=wp.float32,
+                             device=dev)
+        m.base_height_target = cfg.base_height_target
+        m.joint_vel_limit = min(robot.joint(n).velocity for n in robot.joint_order)
+        m.air_time_target = cfg.air_time_target
+        m.max_episode_length = self.max_episode_length
+        m.terminate_on_base_contact = cfg.terminate_on_base_contact
+        m.seed = seed
+        m.spawn_height, m.spawn_xy_range = cfg.spawn_height, cfg.spawn_xy_range
+        m.spawn_yaw_range, m.joint_noise = cfg.spawn_yaw_range, cfg.joint_noise
+
+        # The kernels' buffers by name; their shapes and units are documented by the launchers.
+        self.d = d = SimpleNamespace(
+            joint_q=s.joint_q_2d, joint_qd=s.joint_qd_2d, joint_f=s.joint_f_2d, contact_force=s.contact_force,
+            actions=zeros((W, NUM_JOINTS)), prev_actions=zeros((W, NUM_JOINTS)), q_target=zeros((W, NUM_JOINTS)),
+            tau=zeros((W, NUM_JOINTS)), prev_joint_vel=zeros((W, NUM_JOINTS)), feet_air_time=zeros((W, NUM_LEGS)),
+            projected_gravity=zeros((W, 3)), terms=zeros((W, rewards.NUM_TERMS)), reward=zeros(W),
+            episode_sums=zeros((W, rewards.NUM_TERMS)), episode_length=zeros(W, wp.int32), done=zeros(W),
+            time_out=zeros(W), reset_mask=zeros(W, wp.bool), nonfinite_count=zeros(1, wp.int32),
+            reset_count=zeros(W, wp.int32), spawn_xy=zeros((W, 2)), next_state=zeros((W, obs_k.STATE_DIM)),
         )
+        # Two observation sets, each with its own skills: a reset's new skill must not reach the
+        # TensorDict rsl-rl still holds for the step that ended the episode.
+        self._obs = [obs_k.Observations(W, skill_dim, dev) for _ in range(2)]
 
         # Torch views, bound once.
         t = wp.to_torch
-        self._actions_t = t(self._actions)
-        self._reward_t = t(self._reward)
-        self._done_t = t(self._done)
-        self._time_out_t = t(self._time_out)
-        self._reset_mask_t = t(self._reset_mask)
-        self._episode_sums_t = t(self._episode_sums)
-        self._terms_t = t(self._terms)
-        self._skills_t = [t(z) for z in self._skills]
-        self._next_state_t = t(self._next_state)
-        self._spawn_xy_t = t(self._spawn_xy)
-        self.episode_length_buf = t(self._episode_length)
+        self._actions_t = t(d.actions)
+        self._reward_t = t(d.reward)
+        self._done_t = t(d.done)
+        self._time_out_t = t(d.time_out)
+        self._reset_mask_t = t(d.reset_mask)
+        self._episode_sums_t = t(d.episode_sums)
+        self._terms_t = t(d.terms)
+        self._next_state_t = t(d.next_state)
+        self._spawn_xy_t = t(d.spawn_xy)
+        self.episode_length_buf = t(d.episode_length)
         self._overflow_bits_t = t(s.overflow_bits)
+        self._skills_t = [t(o.skill) for o in self._obs]
         self._obs_t = [
-            TensorDict({k: t(v) for k, v in bufs.items()} | {"skill": z}, batch_size=[W], device=device)
-            for bufs, z in zip(self._obs, self._skills_t, strict=True)
+            TensorDict({"policy": t(o.policy), "critic": t(o.critic), "state": t(o.state), "skill": z},
+                       batch_size=[W], device=device)
+            for o, z in zip(self._obs, self._skills_t, strict=True)
         ]
         self._base_xy_t = self._next_state_t[:, self.state_slices["base_pos"]][:, :2]
         # extras["log"] (see _log): per reward term, the distance mean, the length and the fall fraction
@@ -155,7 +159,7 @@ class AnymalEnv(VecEnv):
         self.use_graph = True
         self.stage_timer: StageTimer = untimed
         with self._on_stream():
-            self.reset_all()
+            self.reset()
             if dev.is_cuda:
                 self._capture()
 
@@ -214,18 +218,42 @@ class AnymalEnv(VecEnv):
     @property
     def nonfinite_resets(self) -> torch.Tensor:
         """Worlds reset because their state was not finite, since construction (device scalar)."""
-        return wp.to_torch(self._nonfinite_count)[0]
+        return wp.to_torch(self.d.nonfinite_count)[0]
 
     @property
     def reward_terms_t(self) -> torch.Tensor:
         """(num_envs, len(TERMS)) this step's weighted reward terms, one column per term."""
         return self._terms_t
 
-    def reset_all(self) -> None:
+    def reset(self) -> None:
         """Reset every world (spawn pose, nominal joints, zeroed episode buffers) and redraw skills."""
-        self._reset_mask.fill_(True)
+        self.d.reset_mask.fill_(True)
         self._reset_masked()
         self._pack_observations()
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Everything the next step reads, so that a resumed run continues its episodes exactly: the
+        scene's physics state, the episode buffers (counters, previous actions, air times, the reset
+        streams' counters), this step's contacts and the skills."""
+        t = wp.to_torch
+        out = {f"scene.{k}": v for k, v in self.scene.state_dict().items()}
+        out |= {name: t(getattr(self.d, name)).clone() for name in _CARRIED + ("contact_force",)}
+        return out | {"skill": self._skill_t.clone()}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore :meth:`state_dict` of an env with the same config, in place, and repack the observations."""
+        ours = self.state_dict()
+        if set(state) != set(ours):
+            raise ValueError(f"AnymalEnv state has entries {sorted(state)}, this env {sorted(ours)}")
+        for name, value in state.items():
+            if value.shape != ours[name].shape:
+                raise ValueError(f"AnymalEnv state {name!r} has shape {tuple(value.shape)}, this env {tuple(ours[name].shape)}")
+        with self._on_stream():
+            self.scene.load_state_dict({k.removeprefix("scene."): v for k, v in state.items() if k.startswith("scene.")})
+            for name in _CARRIED + ("contact_force",):
+                wp.to_torch(getattr(self.d, name)).copy_(state[name])
+            self._skill_t.copy_(state["skill"])
+            self._pack_observations()
 
     # ------------------------------------------------------------------------------------------
     # Stages
@@ -251,14 +279,10 @@ class AnymalEnv(VecEnv):
             self.scene.update_contacts()
 
     def apply_actions(self) -> None:
-        pd.action_to_target(self._actions, self._q_nom, self.cfg.control.action_scale, self._q_target)
+        pd.action_to_target(self.m, self.d)
 
     def substep_pd(self) -> None:
-        c, s = self.cfg.control, self.scene
-        pd.pd_torques(
-            s.joint_q_2d, s.joint_qd_2d, self._q_target, s.joint_q_index, s.joint_qd_index,
-            c.kp, c.kd, c.effort_limit, s.joint_f_2d, self._tau,
-        )
+        pd.pd_torques(self.m, self.d)
 
     def substep_solver(self) -> None:
         self.scene.step(self.cfg.control.sim_dt)
@@ -268,8 +292,8 @@ class AnymalEnv(VecEnv):
         # reset after it must not count as a reset: the counters pick the spawn draws, and a seed has to
         # spawn the same worlds on the CPU, which does not warm up.
         self.simulate()
-        self._reset_count.zero_()
-        self.reset_all()
+        self.d.reset_count.zero_()
+        self.reset()
         self._graph = self.capture_graph(self.simulate)
 
     def capture_graph(self, fn: Callable[[], None]) -> wp.Graph:
@@ -293,28 +317,13 @@ class AnymalEnv(VecEnv):
         return capture.graph
 
     def _pack_state(self) -> None:
-        s = self.scene
-        obs_k.pack_state(
-            s.joint_q_2d, s.joint_qd_2d, s.joint_q_index, s.joint_qd_index, self._q_nom, self._base_com,
-            self._origin_xy, self._next_state, self._projected_gravity,
-        )
+        obs_k.pack_state(self.m, self.d)
 
     def _rewards(self) -> None:
-        s, cfg = self.scene, self.cfg
-        rewards.compute_rewards(
-            s.joint_q_2d, s.joint_qd_2d, s.joint_q_index, s.joint_qd_index, self._q_nom, self._actions, self._tau,
-            self._projected_gravity, s.contact_force, self._weights, cfg.contact_threshold, self.dt,
-            cfg.base_height_target, self._joint_vel_limit, cfg.air_time_target, self._feet_air_time,
-            self._prev_actions, self._prev_joint_vel, self._episode_sums, self._terms, self._reward,
-        )
+        rewards.compute_rewards(self.m, self.d)
 
     def _terminations(self) -> None:
-        s, cfg = self.scene, self.cfg
-        terminations.compute_terminations(
-            s.joint_q_2d, s.joint_qd_2d, s.contact_force, cfg.contact_threshold, self.max_episode_length,
-            cfg.terminate_on_base_contact, self._episode_length, self._nonfinite_count, self._done,
-            self._time_out, self._reset_mask,
-        )
+        terminations.compute_terminations(self.m, self.d)
 
     def _log(self) -> None:
         # Means over the worlds whose episode ended at this step. A step where none ended reports
@@ -337,26 +346,14 @@ class AnymalEnv(VecEnv):
 
     def _reset_done(self) -> None:
         previous, self._parity = self._parity, self._parity ^ 1
-        wp.copy(self._skills[self._parity], self._skills[previous])
+        wp.copy(self._obs[self._parity].skill, self._obs[previous].skill)
         self._reset_masked()
 
     def _reset_masked(self) -> None:
-        s, cfg = self.scene, self.cfg
-        reset.reset_worlds(
-            self._reset_mask, s.joint_q_index, self._q_nom, self._origin_xy, self._seed, cfg.spawn_height,
-            cfg.spawn_xy_range, cfg.spawn_yaw_range, cfg.joint_noise, self._reset_count, s.joint_q_2d,
-            s.joint_qd_2d, self._episode_length, self._actions, self._prev_actions, self._prev_joint_vel,
-            self._feet_air_time, self._episode_sums, self._spawn_xy,
-        )
-        s.reset_worlds(self._reset_mask)
+        reset.reset_worlds(self.m, self.d)
+        self.scene.reset_worlds(self.d.reset_mask)
         if self._skill_hook is not None:
             self._skill_hook(self._reset_mask_t, self._skill_t)
 
     def _pack_observations(self) -> None:
-        s, bufs = self.scene, self._obs[self._parity]
-        obs_k.pack_observations(
-            s.joint_q_2d, s.joint_qd_2d, s.joint_q_index, s.joint_qd_index, self._q_nom, self._base_com,
-            self._actions, s.contact_force, self.cfg.contact_threshold, self._origin_xy, self._skills[self._parity],
-            bufs["policy"], bufs["critic"], bufs["state"], self._projected_gravity, self._base_lin_vel,
-            self._base_ang_vel,
-        )
+        obs_k.pack_observations(self.m, self.d, self._obs[self._parity])

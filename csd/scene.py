@@ -21,19 +21,21 @@ from pathlib import Path
 
 import mujoco_warp
 import numpy as np
+import torch
 import warp as wp
 
 import newton
 from csd.config import SceneConfig, existing_file
+from kernels.layout import BASE_GROUP, CONTACT_GROUPS, FOOT_GROUPS, HIP_GROUPS, SHANK_GROUPS, THIGH_GROUPS
 from robots import Robot, get_robot
 
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
-CONTACT_GROUPS = 17
-"""Columns of :attr:`Scene.contact_force`: 0 base; 1–4 hips; 5–8 thighs; 9–12 shanks without the
-foot sphere; 13–16 foot spheres, legs in canonical order (LF, RF, LH, RH)."""
 
 # MuJoCo Warp's most contacts between one primitive and a plane: a sphere touches at one point, a
 # cylinder at up to four (its rim), a box at the four corners of its lowest face.
+# MuJoCo Warp's buffers that persist between steps (those SolverMuJoCo.reset clears per world).
+_SOLVER_CARRIED = ("qacc_warmstart", "qfrc_applied", "ctrl", "act", "xfrc_applied")
+
 _PLANE_CONTACTS = {
     int(newton.GeoType.SPHERE): 1,
     int(newton.GeoType.CAPSULE): 2,
@@ -69,28 +71,6 @@ def _accumulate_overflow(overflow_in: wp.array[wp.int32], kept: wp.int32, seen_o
     """seen_out |= overflow_in & kept; (world_count,) int32 bitmasks of SolverMuJoCo.OverflowBits."""
     w = wp.tid()
     seen_out[w] = seen_out[w] | (overflow_in[w] & kept)
-
-
-@wp.kernel
-def _reset_masks(
-    world_mask_in: wp.array[wp.int32],
-    articulation_mask_out: wp.array[wp.bool],
-    solver_mask_out: wp.array[wp.bool],
-):
-    """world_mask_in (world_count,) int32 (nonzero = reset) → the bool masks Newton wants:
-    articulation_mask_out (world_count,) for eval_fk, solver_mask_out (world_count + 1,) for
-    SolverMuJoCo.reset (the last entry, global world -1, stays False)."""
-    w = wp.tid()
-    on = world_mask_in[w] != 0
-    articulation_mask_out[w] = on
-    solver_mask_out[w] = on
-
-
-@wp.kernel
-def _bool_to_int32(mask_in: wp.array[wp.bool], mask_out: wp.array[wp.int32]):
-    """(world_count,) bool → (world_count,) int32."""
-    w = wp.tid()
-    mask_out[w] = wp.where(mask_in[w], 1, 0)
 
 
 def default_scene_usd(robot: str) -> Path:
@@ -210,9 +190,8 @@ class Scene:
         self.observables = self.solver.observables(kinds, contacts=self.contacts)
         self._overflow_seen = wp.zeros(world_count, dtype=wp.int32, device=self.device)
         self._setup_contact_groups()
-        self._articulation_mask = wp.zeros(world_count, dtype=wp.bool, device=self.device)
+        # SolverMuJoCo.reset's mask has one more entry, global world -1, which stays False.
         self._solver_mask = wp.zeros(world_count + 1, dtype=wp.bool, device=self.device)
-        self._mask_int = wp.zeros(world_count, dtype=wp.int32, device=self.device)
 
     # ----------------------------------------------------------------------------------------------
     # Construction
@@ -245,19 +224,19 @@ class Scene:
         self._shape_group = self._shape_groups(b)
 
     def _shape_groups(self, b: newton.ModelBuilder) -> list[int]:
-        """Contact group of each shape of one world (see CONTACT_GROUPS)."""
-        group_of_body = {self.base_body: 0}
-        for k in range(4):
-            group_of_body[self.hip_bodies[k]] = 1 + k
-            group_of_body[self.thigh_bodies[k]] = 5 + k
-            group_of_body[self.shank_bodies[k]] = 9 + k
+        """Contact group of each shape of one world (see kernels.layout)."""
+        group_of_body = {self.base_body: BASE_GROUP}
+        for bodies, leg_groups in ((self.hip_bodies, HIP_GROUPS), (self.thigh_bodies, THIGH_GROUPS),
+                                   (self.shank_bodies, SHANK_GROUPS)):
+            group_of_body.update(zip(bodies, leg_groups, strict=True))
+        foot_of_shank = dict(zip(SHANK_GROUPS, FOOT_GROUPS, strict=True))
         groups = []
         for s in range(b.shape_count):
             g = group_of_body[b.shape_body[s]]
-            if 9 <= g < 13 and b.shape_label[s].rsplit("/", 1)[-1] == "foot":
-                g += 4
+            if g in foot_of_shank and b.shape_label[s].rsplit("/", 1)[-1] == "foot":
+                g = foot_of_shank[g]
             groups.append(g)
-        feet = sum(1 for g in groups if g >= 13)
+        feet = sum(1 for g in groups if g in FOOT_GROUPS)
         if feet != len(self.robot.legs):
             raise ValueError(f"scene USD {self.usd_path}: expected one 'foot' sphere per shank, found {feet}")
         return groups
@@ -328,25 +307,32 @@ class Scene:
         """Make the masked worlds consistent after their ``joint_q`` / ``joint_qd`` were written:
         recompute their body state by forward kinematics and clear the solver's per-world warm start.
 
-        world_mask: (world_count,) bool or int32 (nonzero = reset), on the scene's device.
+        world_mask: (world_count,) bool (True = reset), on the scene's device.
         """
-        if world_mask.shape != (self.world_count,) or world_mask.dtype not in (wp.bool, wp.int32):
+        if world_mask.shape != (self.world_count,) or world_mask.dtype != wp.bool:
             raise ValueError(
-                f"reset_worlds: world_mask must be bool or int32 of shape ({self.world_count},), "
+                f"reset_worlds: world_mask must be bool of shape ({self.world_count},), "
                 f"got {world_mask.dtype.__name__} {world_mask.shape}"
             )
-        mask = world_mask
-        if world_mask.dtype == wp.bool:
-            wp.launch(_bool_to_int32, dim=self.world_count, inputs=[world_mask], outputs=[self._mask_int],
-                      device=self.device)
-            mask = self._mask_int
-        wp.launch(
-            _reset_masks, dim=self.world_count, inputs=[mask],
-            outputs=[self._articulation_mask, self._solver_mask], device=self.device,
-        )
-        newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=self._articulation_mask)
+        wp.copy(self._solver_mask, world_mask, count=self.world_count)
+        newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=world_mask)
         # flags=0: keep the joint state the caller wrote; only MuJoCo's per-world buffers are cleared.
         self.solver.reset(self.state, self._solver_mask, flags=0)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """What the next step reads of the scene: Newton's joint and body state, the solver's warm start
+        and applied forces, and the overflow bits (copies)."""
+        return {name: wp.to_torch(a).clone() for name, a in self._carried().items()}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore :meth:`state_dict` in place (the arrays a captured CUDA graph reads stay where they are)."""
+        for name, a in self._carried().items():
+            wp.to_torch(a).copy_(state[name])
+
+    def _carried(self) -> dict[str, wp.array]:
+        s, solver = self.state, self.solver.mjw_data
+        return {"joint_q": s.joint_q, "joint_qd": s.joint_qd, "body_q": s.body_q, "body_qd": s.body_qd,
+                "overflow_bits": self._overflow_seen} | {f"solver.{n}": getattr(solver, n) for n in _SOLVER_CARRIED}
 
     # ----------------------------------------------------------------------------------------------
     # Overflow
@@ -354,15 +340,12 @@ class Scene:
     @property
     def overflow_bits(self) -> wp.array:
         """(world_count,) int32: OR of the solver's capacity-overflow bits (SolverMuJoCo.OverflowBits,
-        without the iteration limits) over every step since the last clear."""
+        without the iteration limits) over every step since construction."""
         return self._overflow_seen
 
     def overflowed(self) -> bool:
-        """Whether any world's contact or constraint buffers overflowed since the last clear (host sync)."""
+        """Whether any world's contact or constraint buffers overflowed since construction (host sync)."""
         return bool(np.any(self._overflow_seen.numpy()))
-
-    def clear_overflow(self) -> None:
-        self._overflow_seen.zero_()
 
 
 def describe(scene: Scene) -> str:

@@ -1,9 +1,12 @@
 """Warp kernels of the vectorized ANYmal-C environment, one host launcher each.
 
-Every kernel runs one thread per world over per-world 2-D views (``world_count`` rows), takes
-plain warp arrays (never Newton objects), writes only into buffers the caller preallocated and
-passes scalar parameters as kernel arguments, so every launcher can be captured in a CUDA graph.
+Every kernel runs one thread per world over per-world 2-D views (``world_count`` rows), takes the
+run's constants as one :class:`kernels.model.Model` and plain warp arrays (never Newton objects) bound
+by name (:func:`kernels.model.launch`), and writes only into buffers the caller preallocated, so every
+launcher can be captured in a CUDA graph.
 
+* :mod:`kernels.layout` — joint count and contact groups, defined once.
+* :mod:`kernels.model` — the run's constants and the launch that binds buffers by name.
 * :mod:`kernels.pd` — actions → joint targets, joint-space PD torques.
 * :mod:`kernels.observations` — named observation layouts and their packing.
 * :mod:`kernels.rewards` — the named extrinsic reward terms.

@@ -11,25 +11,15 @@ The kernel writes Newton's joint coordinates only; the caller still runs forward
 
 import warp as wp
 
-_NUM_JOINTS = wp.constant(12)
+from kernels.layout import NUM_JOINTS
+from kernels.model import Model, launch
 
 
 @wp.kernel
 def _reset_worlds(
-    # Model:
-    q_index: wp.array(dtype=wp.int32),
-    q_nom: wp.array(dtype=wp.float32),
-    origin_xy: wp.array2d(dtype=wp.float32),
-    seed: wp.int32,
-    spawn_height: wp.float32,
-    xy_range: wp.float32,
-    yaw_range: wp.float32,
-    joint_noise: wp.float32,
-    # Data in:
+    m: Model,
     reset_mask_in: wp.array(dtype=wp.bool),
-    # Data in/out:
     reset_count_inout: wp.array(dtype=wp.int32),
-    # Data out:
     joint_q_out: wp.array2d(dtype=wp.float32),
     joint_qd_out: wp.array2d(dtype=wp.float32),
     episode_length_out: wp.array(dtype=wp.int32),
@@ -45,20 +35,20 @@ def _reset_worlds(
         return
     k = reset_count_inout[w]
     reset_count_inout[w] = k + 1
-    rng = wp.rand_init(seed, w + joint_q_out.shape[0] * k)
+    rng = wp.rand_init(m.seed, w + joint_q_out.shape[0] * k)
 
-    x = origin_xy[w, 0] + wp.randf(rng, -xy_range, xy_range)
-    y = origin_xy[w, 1] + wp.randf(rng, -xy_range, xy_range)
-    half_yaw = 0.5 * wp.randf(rng, -yaw_range, yaw_range)
+    x = m.origin_xy[w, 0] + wp.randf(rng, -m.spawn_xy_range, m.spawn_xy_range)
+    y = m.origin_xy[w, 1] + wp.randf(rng, -m.spawn_xy_range, m.spawn_xy_range)
+    half_yaw = 0.5 * wp.randf(rng, -m.spawn_yaw_range, m.spawn_yaw_range)
     joint_q_out[w, 0] = x
     joint_q_out[w, 1] = y
-    joint_q_out[w, 2] = spawn_height
+    joint_q_out[w, 2] = m.spawn_height
     joint_q_out[w, 3] = 0.0
     joint_q_out[w, 4] = 0.0
     joint_q_out[w, 5] = wp.sin(half_yaw)
     joint_q_out[w, 6] = wp.cos(half_yaw)
-    for j in range(_NUM_JOINTS):
-        joint_q_out[w, q_index[j]] = q_nom[j] + wp.randf(rng, -joint_noise, joint_noise)
+    for j in range(NUM_JOINTS):
+        joint_q_out[w, m.q_index[j]] = m.q_nom[j] + wp.randf(rng, -m.joint_noise, m.joint_noise)
         actions_out[w, j] = 0.0
         prev_actions_out[w, j] = 0.0
         prev_joint_vel_out[w, j] = 0.0
@@ -73,43 +63,19 @@ def _reset_worlds(
     spawn_xy_out[w, 1] = y
 
 
-def reset_worlds(
-    reset_mask: wp.array(dtype=wp.bool),
-    q_index: wp.array(dtype=wp.int32),
-    q_nom: wp.array(dtype=wp.float32),
-    origin_xy: wp.array2d(dtype=wp.float32),
-    seed: int,
-    spawn_height: float,
-    xy_range: float,
-    yaw_range: float,
-    joint_noise: float,
-    reset_count: wp.array(dtype=wp.int32),
-    joint_q: wp.array2d(dtype=wp.float32),
-    joint_qd: wp.array2d(dtype=wp.float32),
-    episode_length: wp.array(dtype=wp.int32),
-    actions: wp.array2d(dtype=wp.float32),
-    prev_actions: wp.array2d(dtype=wp.float32),
-    prev_joint_vel: wp.array2d(dtype=wp.float32),
-    feet_air_time: wp.array2d(dtype=wp.float32),
-    episode_sums: wp.array2d(dtype=wp.float32),
-    spawn_xy: wp.array2d(dtype=wp.float32),
-) -> None:
+def reset_worlds(m: Model, d) -> None:
     """Respawn the masked worlds; every other world's buffers are left untouched.
 
-    A reset world gets base position (origin + U(±xy_range)², spawn_height), a yaw U(±yaw_range)
-    about world z (so w ≥ 0 for yaw_range ≤ π), joints q_nom + U(±joint_noise), zero velocities,
-    and zeroed episode bookkeeping.
+    A reset world gets base position (origin + U(±spawn_xy_range)², spawn_height), a yaw
+    U(±spawn_yaw_range) about world z (so w ≥ 0 for a range ≤ π), joints q_nom + U(±joint_noise),
+    zero velocities, and zeroed episode bookkeeping.
 
     Args:
+        m: the run's constants.
+        d: the buffers below, as attributes.
+
+    Buffers:
         reset_mask: (world_count,) bool, worlds to reset.
-        q_index: (12,) int32, column of canonical joint j in ``joint_q``.
-        q_nom: (12,) float32 [rad], nominal joint angles, canonical order.
-        origin_xy: (world_count, 2) float32 [m], each world's origin in the world frame.
-        seed: the run's seed.
-        spawn_height: [m] base height at reset.
-        xy_range: [m] half-width of the uniform spawn offset in x and y.
-        yaw_range: [rad] half-width of the uniform spawn yaw.
-        joint_noise: [rad] half-width of the uniform noise on the nominal joint angles.
         reset_count: in/out, (world_count,) int32, resets so far of each world (selects its
             random stream); start at 0.
         joint_q: out, (world_count, 19) float32, Newton joint coordinates [m, -, rad].
@@ -122,31 +88,4 @@ def reset_worlds(
         episode_sums: out, (world_count, n_terms) float32 [-], zeroed.
         spawn_xy: out, (world_count, 2) float32 [m], the spawn base xy (world frame).
     """
-    wp.launch(
-        _reset_worlds,
-        dim=joint_q.shape[0],
-        inputs=[
-            q_index,
-            q_nom,
-            origin_xy,
-            seed,
-            spawn_height,
-            xy_range,
-            yaw_range,
-            joint_noise,
-            reset_mask,
-            reset_count,
-        ],
-        outputs=[
-            joint_q,
-            joint_qd,
-            episode_length,
-            actions,
-            prev_actions,
-            prev_joint_vel,
-            feet_air_time,
-            episode_sums,
-            spawn_xy,
-        ],
-        device=joint_q.device,
-    )
+    launch(_reset_worlds, d.joint_q.shape[0], m, d)

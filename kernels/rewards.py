@@ -28,6 +28,9 @@ term scores 0 so one diverged world cannot poison a PPO batch; terminations coun
 
 import warp as wp
 
+from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
+from kernels.model import Model, launch
+
 TERMS: tuple[str, ...] = (
     "collisions",
     "feet_air_time",
@@ -39,7 +42,7 @@ TERMS: tuple[str, ...] = (
     "orientation",
     "base_height",
 )
-NUM_TERMS = len(TERMS)
+NUM_TERMS = wp.constant(len(TERMS))
 
 _COLLISIONS = wp.constant(TERMS.index("collisions"))
 _FEET_AIR_TIME = wp.constant(TERMS.index("feet_air_time"))
@@ -50,12 +53,6 @@ _ENERGY = wp.constant(TERMS.index("energy"))
 _NOMINAL_JOINT_POS = wp.constant(TERMS.index("nominal_joint_pos"))
 _ORIENTATION = wp.constant(TERMS.index("orientation"))
 _BASE_HEIGHT = wp.constant(TERMS.index("base_height"))
-_NUM_TERMS = wp.constant(NUM_TERMS)
-# Contact groups 0–12 are base, hips, thighs, shanks; 13–16 the foot spheres.
-_NUM_BODY_GROUPS = wp.constant(13)
-_FOOT0 = wp.constant(13)
-_NUM_FEET = wp.constant(4)
-_NUM_JOINTS = wp.constant(12)
 
 
 def weight_vector(names: tuple[str, ...], magnitudes: tuple[float, ...], dt: float) -> list[float]:
@@ -87,47 +84,37 @@ def _score(weight: float, raw: float) -> float:
 
 @wp.kernel
 def _compute_rewards(
-    # Model:
-    q_index: wp.array(dtype=wp.int32),
-    qd_index: wp.array(dtype=wp.int32),
-    q_nom: wp.array(dtype=wp.float32),
-    weights: wp.array(dtype=wp.float32),
-    contact_threshold: wp.float32,
-    dt: wp.float32,
-    base_height_target: wp.float32,
-    joint_vel_limit: wp.float32,
-    air_time_target: wp.float32,
-    # Data in:
+    m: Model,
     joint_q_in: wp.array2d(dtype=wp.float32),
     joint_qd_in: wp.array2d(dtype=wp.float32),
     actions_in: wp.array2d(dtype=wp.float32),
     tau_in: wp.array2d(dtype=wp.float32),
     projected_gravity_in: wp.array2d(dtype=wp.float32),
     contact_force_in: wp.array2d(dtype=wp.float32),
-    # Data in/out:
     feet_air_time_inout: wp.array2d(dtype=wp.float32),
     prev_actions_inout: wp.array2d(dtype=wp.float32),
     prev_joint_vel_inout: wp.array2d(dtype=wp.float32),
     episode_sums_inout: wp.array2d(dtype=wp.float32),
-    # Data out:
     terms_out: wp.array2d(dtype=wp.float32),
-    total_out: wp.array(dtype=wp.float32),
+    reward_out: wp.array(dtype=wp.float32),
 ):
     w = wp.tid()
+    dt = m.dt
+    threshold = m.contact_threshold
 
     collisions = float(0.0)
-    for g in range(_NUM_BODY_GROUPS):
-        if contact_force_in[w, g] > contact_threshold:
+    for g in range(FOOT_GROUP0):
+        if contact_force_in[w, g] > threshold:
             collisions += 1.0
 
     air = float(0.0)
-    for f in range(_NUM_FEET):
+    for f in range(NUM_LEGS):
         airborne = feet_air_time_inout[w, f]
         t = airborne + dt
-        if contact_force_in[w, _FOOT0 + f] > contact_threshold:
+        if contact_force_in[w, FOOT_GROUP0 + f] > threshold:
             # Contact after at least one step in the air is a touchdown.
             if airborne > 0.0:
-                air += t - air_time_target
+                air += t - m.air_time_target
             t = 0.0
         feet_air_time_inout[w, f] = t
 
@@ -136,24 +123,24 @@ def _compute_rewards(
     rate_sq = float(0.0)
     power = float(0.0)
     nominal_sq = float(0.0)
-    for j in range(_NUM_JOINTS):
-        qd = joint_qd_in[w, qd_index[j]]
-        vel_excess += wp.max(wp.abs(qd) - joint_vel_limit, 0.0)
+    for j in range(NUM_JOINTS):
+        qd = joint_qd_in[w, m.qd_index[j]]
+        vel_excess += wp.max(wp.abs(qd) - m.joint_vel_limit, 0.0)
         acc = (qd - prev_joint_vel_inout[w, j]) / dt
         acc_sq += acc * acc
         da = actions_in[w, j] - prev_actions_inout[w, j]
         rate_sq += da * da
         power += wp.abs(qd * tau_in[w, j])
-        dq = joint_q_in[w, q_index[j]] - q_nom[j]
+        dq = joint_q_in[w, m.q_index[j]] - m.q_nom[j]
         nominal_sq += dq * dq
         prev_joint_vel_inout[w, j] = qd
         prev_actions_inout[w, j] = actions_in[w, j]
 
     gx = projected_gravity_in[w, 0]
     gy = projected_gravity_in[w, 1]
-    dz = joint_q_in[w, 2] - base_height_target
+    dz = joint_q_in[w, 2] - m.base_height_target
 
-    raw = wp.vector(dtype=wp.float32, length=_NUM_TERMS)
+    raw = wp.vector(dtype=wp.float32, length=NUM_TERMS)
     raw[_COLLISIONS] = -collisions
     raw[_FEET_AIR_TIME] = air
     raw[_JOINT_VEL_LIMITS] = -vel_excess
@@ -165,88 +152,35 @@ def _compute_rewards(
     raw[_BASE_HEIGHT] = -(dz * dz)
 
     total = float(0.0)
-    for k in range(_NUM_TERMS):
-        r = _score(weights[k], raw[k])
+    for k in range(NUM_TERMS):
+        r = _score(m.weights[k], raw[k])
         terms_out[w, k] = r
         episode_sums_inout[w, k] = episode_sums_inout[w, k] + r
         total += r
-    total_out[w] = total
+    reward_out[w] = total
 
 
-def compute_rewards(
-    joint_q: wp.array2d(dtype=wp.float32),
-    joint_qd: wp.array2d(dtype=wp.float32),
-    q_index: wp.array(dtype=wp.int32),
-    qd_index: wp.array(dtype=wp.int32),
-    q_nom: wp.array(dtype=wp.float32),
-    actions: wp.array2d(dtype=wp.float32),
-    tau: wp.array2d(dtype=wp.float32),
-    projected_gravity: wp.array2d(dtype=wp.float32),
-    contact_force: wp.array2d(dtype=wp.float32),
-    weights: wp.array(dtype=wp.float32),
-    contact_threshold: float,
-    dt: float,
-    base_height_target: float,
-    joint_vel_limit: float,
-    air_time_target: float,
-    feet_air_time: wp.array2d(dtype=wp.float32),
-    prev_actions: wp.array2d(dtype=wp.float32),
-    prev_joint_vel: wp.array2d(dtype=wp.float32),
-    episode_sums: wp.array2d(dtype=wp.float32),
-    terms: wp.array2d(dtype=wp.float32),
-    total: wp.array(dtype=wp.float32),
-) -> None:
+def compute_rewards(m: Model, d) -> None:
     """Weighted reward terms of one policy step, their sum, and the episode sums.
 
     Args:
+        m: the run's constants (``m.weights`` one entry per ``TERMS``).
+        d: the buffers below, as attributes.
+
+    Buffers:
         joint_q: (world_count, 19) float32, Newton joint coordinates [m, -, rad].
         joint_qd: (world_count, 18) float32, Newton joint velocities [m/s, rad/s].
-        q_index: (12,) int32, column of canonical joint j in ``joint_q``.
-        qd_index: (12,) int32, column of canonical joint j in ``joint_qd``.
-        q_nom: (12,) float32 [rad], nominal joint angles, canonical order.
         actions: (world_count, 12) float32 [-], this step's actions.
         tau: (world_count, 12) float32 [N·m], the last PD substep's torques, canonical order.
         projected_gravity: (world_count, 3) float32 [-], gravity direction in the base frame.
         contact_force: (world_count, 17) float32 [N], contact-group forces.
-        weights: (NUM_TERMS,) float32, ``weight_vector(...)``: magnitude × dt, 0 = term off.
-        contact_threshold: [N] a group is in contact above this force.
-        dt: [s] policy step.
-        base_height_target: [m] base height the ``base_height`` term pulls towards.
-        joint_vel_limit: [rad/s] q̇_lim of ``joint_vel_limits``.
-        air_time_target: [s] air time that scores 0 in ``feet_air_time``.
         feet_air_time: in/out, (world_count, 4) float32 [s], time each foot has been off the ground.
         prev_actions: in/out, (world_count, 12) float32 [-], a_{t−1}; left holding a_t.
         prev_joint_vel: in/out, (world_count, 12) float32 [rad/s], q̇_{t−1}; left holding q̇_t.
         episode_sums: in/out, (world_count, NUM_TERMS) float32 [-], += ``terms``.
         terms: out, (world_count, NUM_TERMS) float32 [-], each term weighted, ``TERMS`` order.
-        total: out, (world_count,) float32 [-], sum of ``terms``.
+        reward: out, (world_count,) float32 [-], sum of ``terms``.
     """
-    if weights.shape[0] != NUM_TERMS:
-        raise ValueError(f"weights must have {NUM_TERMS} entries (one per TERMS), got {weights.shape[0]}")
-    wp.launch(
-        _compute_rewards,
-        dim=joint_q.shape[0],
-        inputs=[
-            q_index,
-            qd_index,
-            q_nom,
-            weights,
-            contact_threshold,
-            dt,
-            base_height_target,
-            joint_vel_limit,
-            air_time_target,
-            joint_q,
-            joint_qd,
-            actions,
-            tau,
-            projected_gravity,
-            contact_force,
-            feet_air_time,
-            prev_actions,
-            prev_joint_vel,
-            episode_sums,
-        ],
-        outputs=[terms, total],
-        device=joint_q.device,
-    )
+    if m.weights.shape[0] != NUM_TERMS:
+        raise ValueError(f"weights must have {NUM_TERMS} entries (one per TERMS), got {m.weights.shape[0]}")
+    launch(_compute_rewards, d.joint_q.shape[0], m, d)

@@ -7,23 +7,18 @@ that ran out of time *without* terminating, so rsl-rl bootstraps exactly the tru
 
 import warp as wp
 
-_BASE_GROUP = wp.constant(0)
+from kernels.layout import BASE_GROUP
+from kernels.model import Model, launch
 
 
 @wp.kernel
 def _compute_terminations(
-    # Model:
-    max_episode_length: wp.int32,
-    terminate_on_base_contact: wp.bool,
-    contact_threshold: wp.float32,
-    # Data in:
+    m: Model,
     joint_q_in: wp.array2d(dtype=wp.float32),
     joint_qd_in: wp.array2d(dtype=wp.float32),
     contact_force_in: wp.array2d(dtype=wp.float32),
-    # Data in/out:
     episode_length_inout: wp.array(dtype=wp.int32),
-    non_finite_count_inout: wp.array(dtype=wp.int32),
-    # Data out:
+    nonfinite_count_inout: wp.array(dtype=wp.int32),
     done_out: wp.array(dtype=wp.float32),
     time_out_out: wp.array(dtype=wp.float32),
     reset_mask_out: wp.array(dtype=wp.bool),
@@ -41,10 +36,10 @@ def _compute_terminations(
             non_finite += 1
     terminated = non_finite > 0
     if terminated:
-        wp.atomic_add(non_finite_count_inout, 0, 1)
-    if terminate_on_base_contact and contact_force_in[w, _BASE_GROUP] > contact_threshold:
+        wp.atomic_add(nonfinite_count_inout, 0, 1)
+    if m.terminate_on_base_contact and contact_force_in[w, BASE_GROUP] > m.contact_threshold:
         terminated = True
-    timed_out = length >= max_episode_length and not terminated
+    timed_out = length >= m.max_episode_length and not terminated
 
     done = 0.0
     if terminated or timed_out:
@@ -57,48 +52,22 @@ def _compute_terminations(
     reset_mask_out[w] = terminated or timed_out
 
 
-def compute_terminations(
-    joint_q: wp.array2d(dtype=wp.float32),
-    joint_qd: wp.array2d(dtype=wp.float32),
-    contact_force: wp.array2d(dtype=wp.float32),
-    contact_threshold: float,
-    max_episode_length: int,
-    terminate_on_base_contact: bool,
-    episode_length: wp.array(dtype=wp.int32),
-    non_finite_count: wp.array(dtype=wp.int32),
-    done: wp.array(dtype=wp.float32),
-    time_out: wp.array(dtype=wp.float32),
-    reset_mask: wp.array(dtype=wp.bool),
-) -> None:
+def compute_terminations(m: Model, d) -> None:
     """Advance episode lengths and decide which worlds end this step.
 
     Args:
+        m: the run's constants.
+        d: the buffers below, as attributes.
+
+    Buffers:
         joint_q: (world_count, 19) float32, Newton joint coordinates [m, -, rad].
         joint_qd: (world_count, 18) float32, Newton joint velocities [m/s, rad/s].
-        contact_force: (world_count, 17) float32 [N], contact-group forces (column 0 the base).
-        contact_threshold: [N] the base touches the ground above this force.
-        max_episode_length: [policy steps] an episode times out when its length reaches this.
-        terminate_on_base_contact: end the episode when the base touches the ground.
+        contact_force: (world_count, 17) float32 [N], contact-group forces.
         episode_length: in/out, (world_count,) int32 [policy steps], incremented.
-        non_finite_count: in/out, (1,) int32, += the number of worlds with a non-finite
+        nonfinite_count: in/out, (1,) int32, += the number of worlds with a non-finite
             ``joint_q`` or ``joint_qd`` entry (they terminate).
         done: out, (world_count,) float32, 1 where the episode ended (terminated or timed out).
         time_out: out, (world_count,) float32, 1 where it timed out without terminating.
         reset_mask: out, (world_count,) bool, ``done`` as a mask for the reset kernel.
     """
-    wp.launch(
-        _compute_terminations,
-        dim=joint_q.shape[0],
-        inputs=[
-            max_episode_length,
-            terminate_on_base_contact,
-            contact_threshold,
-            joint_q,
-            joint_qd,
-            contact_force,
-            episode_length,
-            non_finite_count,
-        ],
-        outputs=[done, time_out, reset_mask],
-        device=joint_q.device,
-    )
+    launch(_compute_terminations, d.joint_q.shape[0], m, d)

@@ -404,7 +404,7 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
     for _ in range(warmup):
         raw_step()
     raw_s = _time(raw_step, steps, device)
-    env.reset_all()
+    env.reset()
 
     # Stage split, ungraphed, synchronised between stages.
     iterations_seen = _SolverIterations(env.scene)  # of every substep

@@ -419,8 +419,7 @@ class SkillRunner(OnPolicyRunner):
         if self.skill_sampler is not None:
             saved["rng"]["skill_sampler"] = self.skill_sampler.state_dict()
         saved["env"] = {"kind": self.env.kind, "settings": self.env.settings()}
-        if hasattr(self.env, "state_dict"):
-            saved["env_state"] = self.env.state_dict()
+        saved["env_state"] = self.env.state_dict()
         # Serialised in memory first, so that a failed write is a plain OSError with its cause (torch's
         # own file writer reports a full disk as an internal position mismatch).
         data = io.BytesIO()
@@ -465,7 +464,7 @@ class SkillRunner(OnPolicyRunner):
                 torch.cuda.set_rng_state(rng["cuda"].cpu(), self.device)
             if "skill_sampler" in rng and self.skill_sampler is not None:
                 self.skill_sampler.load_state_dict(rng["skill_sampler"])
-            if "env_state" in loaded and hasattr(self.env, "load_state_dict"):
+            if "env_state" in loaded:
                 self.env.load_state_dict(loaded["env_state"])
         return loaded["infos"]
 
@@ -593,7 +592,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
                     "device": device, "changed": changed, "git": git_revision(),
                 })
         # A resume that restored the env's state continues its episodes; any other start begins them all at once.
-        fresh_episodes = resume is None or not hasattr(env, "load_state_dict")
+        fresh_episodes = resume is None or "env_state" not in loaded
         if remaining > 0:
             runner.learn(remaining, init_at_random_ep_len=cfg.random_episode_start and fresh_episodes)
         elif rank == 0:
