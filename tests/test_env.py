@@ -39,10 +39,10 @@ def env() -> AnymalEnv:
 
 def test_views_are_zero_copy(env):
     obs = env.get_observations()
-    assert obs["policy"].data_ptr() == env._obs[env._parity]["policy"].ptr
-    assert obs["state"].data_ptr() == env._obs[env._parity]["state"].ptr
-    assert env.episode_length_buf.data_ptr() == env._episode_length.ptr
-    assert env._actions_t.data_ptr() == env._actions.ptr
+    assert obs["policy"].data_ptr() == env._obs[env._parity].policy.ptr
+    assert obs["state"].data_ptr() == env._obs[env._parity].state.ptr
+    assert env.episode_length_buf.data_ptr() == env.d.episode_length.ptr
+    assert env._actions_t.data_ptr() == env.d.actions.ptr
     # the scene's 2-D views alias Newton's state
     assert env.scene.joint_q_2d.ptr == env.scene.state.joint_q.ptr
 
@@ -193,7 +193,7 @@ def test_the_warm_up_before_a_graph_capture_keeps_the_spawns(monkeypatch):
     monkeypatch.setattr(AnymalEnv, "capture_graph", lambda self, fn: None)
     env._capture()
     assert torch.equal(wp.to_torch(env.scene.joint_q_2d), wp.to_torch(fresh.scene.joint_q_2d))
-    assert torch.equal(wp.to_torch(env._reset_count), wp.to_torch(fresh._reset_count))
+    assert torch.equal(wp.to_torch(env.d.reset_count), wp.to_torch(fresh.d.reset_count))
 
 
 def test_skill_hook_draws_for_reset_worlds_only():
@@ -219,7 +219,7 @@ def test_base_contact_termination_is_switchable():
         q = wp.to_torch(env.scene.joint_q_2d)
         q[0, 2] = 0.12
         q[0, 3:7] = torch.tensor([1.0, 0.0, 0.0, 0.0])  # (x, y, z, w): half a turn about x
-        env.scene.reset_worlds(env._reset_mask)
+        env.scene.reset_worlds(env.d.reset_mask)
         ended = False
         for _ in range(10):
             _, _, done, extras = env.step(torch.zeros(1, 12))
@@ -282,3 +282,69 @@ def test_a_non_finite_world_is_reset_alone_counted_and_recovers():
         assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
         assert not done.any()
     assert int(env.nonfinite_resets) == 1
+
+
+class _Draws:
+    """A skill hook with its own random stream, whose state a test can save and restore."""
+
+    def __init__(self) -> None:
+        self.g = torch.Generator().manual_seed(9)
+
+    def __call__(self, mask: torch.Tensor, z: torch.Tensor) -> None:
+        z.copy_(torch.where(mask[:, None], torch.randn(z.shape, generator=self.g) * 5.0, z))
+
+
+def _record(env: AnymalEnv, actions: list[torch.Tensor]) -> list[torch.Tensor]:
+    out = [torch.cat([env.get_observations()[k] for k in ("policy", "critic", "state", "skill")], dim=1).clone()]
+    for a in actions:
+        obs, rew, done, extras = env.step(a)
+        log = torch.stack([torch.as_tensor(v) for v in extras["log"].values()])
+        out.append(torch.cat([obs[k] for k in ("policy", "critic", "state", "skill")] + [
+            rew[:, None], done[:, None], extras["time_outs"][:, None], extras["next_state"],
+            log.expand(env.num_envs, -1)], dim=1).clone())
+    return out
+
+
+def test_a_loaded_state_continues_the_episodes_exactly():
+    """N steps, state_dict, M more steps, against a fresh env that loads the state and takes the same M
+    steps: the same observations, rewards, dones and logs bit for bit, through resets and new skills."""
+    cfg = dict(num_envs=3, episode_length=6, spawn_xy_range=0.4)
+    g = torch.Generator().manual_seed(1)
+    actions = [torch.rand(3, 12, generator=g) - 0.5 for _ in range(17)]
+    env, draws = _env(**cfg), _Draws()
+    env.set_skill_sampler(draws)
+    _record(env, actions[:9])
+    state, stream = env.state_dict(), draws.g.get_state()
+    expected = _record(env, actions[9:])
+
+    resumed, resumed_draws = _env(**cfg), _Draws()
+    resumed.set_skill_sampler(resumed_draws)
+    resumed.load_state_dict(state)
+    resumed_draws.g.set_state(stream)
+    got = _record(resumed, actions[9:])
+    for t, (x, y) in enumerate(zip(expected, got, strict=True)):
+        assert torch.equal(x, y), f"step {t} after the load"
+    assert not torch.equal(expected[-1], _record(_env(**cfg), actions[9:])[-1]), "a fresh env differs: no test"
+
+
+def test_the_state_is_small_and_refused_for_another_env():
+    env = _env(num_envs=2)
+    state = env.state_dict()
+    per_world = sum(v.numel() * v.element_size() for v in state.values()) / env.num_envs
+    assert per_world * 4096 < 8e6, f"{per_world:.0f} bytes per world"
+    with pytest.raises(ValueError, match="shape"):
+        _env(num_envs=3).load_state_dict(state)
+    with pytest.raises(ValueError, match="entries"):
+        env.load_state_dict({k: v for k, v in state.items() if k != "skill"})
+
+
+def test_reset_starts_every_episode_again():
+    env = _env(num_envs=2, spawn_xy_range=0.5)
+    first = wp.to_torch(env.scene.joint_q_2d).clone()
+    for _ in range(3):
+        env.step(torch.rand(2, 12) - 0.5)
+    env.reset()
+    assert torch.all(env.episode_length_buf == 0)
+    q = wp.to_torch(env.scene.joint_q_2d)
+    torch.testing.assert_close(q[:, 2], torch.full((2,), env.cfg.spawn_height))
+    assert not torch.equal(q, first), "each reset draws a new spawn"

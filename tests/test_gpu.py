@@ -20,7 +20,7 @@ def test_graph_is_captured_and_views_are_zero_copy():
     assert env._graph is not None
     obs = env.get_observations()
     assert obs["policy"].device.type == "cuda"
-    assert obs["policy"].data_ptr() == env._obs[env._parity]["policy"].ptr
+    assert obs["policy"].data_ptr() == env._obs[env._parity].policy.ptr
 
 
 @wp.kernel
@@ -84,6 +84,22 @@ def test_cuda_graph_matches_cpu_steps():
         report.append(f"step {t}: {diff[t].max():.2e} (world {w}, {fields[k]})")
     assert torch.equal(dones["cuda:0"], dones["cpu"]), "a world ended on one device only:\n" + "\n".join(report)
     torch.testing.assert_close(out["cuda:0"], out["cpu"], atol=2e-3, rtol=1e-3, msg=lambda m: m + "\n" + "\n".join(report))
+
+
+def test_a_loaded_state_continues_the_graphed_episodes():
+    """The state is restored in place, where the captured physics graph reads it: the resumed env
+    continues the saved one's episodes step for step."""
+    g = torch.Generator().manual_seed(3)
+    actions = [(torch.rand(4, 12, generator=g) - 0.5).cuda() for _ in range(14)]
+    env = AnymalEnv(EnvConfig(num_envs=4, episode_length=5), device="cuda:0")
+    for a in actions[:7]:
+        env.step(a)
+    state = env.state_dict()
+    resumed = AnymalEnv(EnvConfig(num_envs=4, episode_length=5), device="cuda:0")
+    resumed.load_state_dict(state)
+    for a in actions[7:]:
+        x, y = env.step(a), resumed.step(a)
+        assert torch.equal(x[0]["policy"], y[0]["policy"]) and torch.equal(x[1], y[1]) and torch.equal(x[2], y[2])
 
 
 def test_the_collection_step_makes_no_host_sync(rollout_step):

@@ -1,9 +1,12 @@
 """Observation packing against plain numpy quaternion maths."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import warp as wp
 
+from kernels.model import Model
 from kernels.observations import (
     CRITIC_DIM,
     CRITIC_FIELDS,
@@ -11,10 +14,10 @@ from kernels.observations import (
     POLICY_FIELDS,
     STATE_DIM,
     STATE_FIELDS,
+    Observations,
     pack_observations,
     pack_state,
     slices,
-    with_skill,
 )
 
 W = 7
@@ -37,15 +40,13 @@ def _rotation_matrix(q: np.ndarray) -> np.ndarray:
 
 def test_layout_sizes_and_slices() -> None:
     assert (POLICY_DIM, CRITIC_DIM, STATE_DIM) == (46, 51, 37)
-    s = slices(with_skill(CRITIC_FIELDS, D))
+    s = slices(CRITIC_FIELDS + (("skill", D),))
     assert s["base_height"] == slice(46, 47)
     assert s["feet_contact"] == slice(47, 51)
     assert s["skill"] == slice(51, 51 + D)
     assert slices(STATE_FIELDS)["joint_vel"] == slice(25, 37)
     with pytest.raises(ValueError, match="twice"):
         slices((("a", 1), ("a", 2)))
-    with pytest.raises(ValueError, match="skill_dim"):
-        with_skill(POLICY_FIELDS, 0)
 
 
 def test_pack_observations_matches_numpy() -> None:
@@ -67,15 +68,16 @@ def test_pack_observations_matches_numpy() -> None:
     origin = rng.normal(size=(W, 2)).astype(np.float32)
     skill = rng.normal(size=(W, D)).astype(np.float32)
 
-    policy = wp.zeros((W, POLICY_DIM + D), dtype=wp.float32, device=DEVICE)
-    critic = wp.zeros((W, CRITIC_DIM + D), dtype=wp.float32, device=DEVICE)
-    state = wp.zeros((W, STATE_DIM), dtype=wp.float32, device=DEVICE)
-    gravity, lin, ang = (wp.zeros((W, 3), dtype=wp.float32, device=DEVICE) for _ in range(3))
     a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
-    pack_observations(
-        a(joint_q), a(joint_qd), a(q_index), a(qd_index), a(q_nom), wp.vec3(*base_com), a(actions),
-        a(contact), threshold, a(origin), a(skill), policy, critic, state, gravity, lin, ang,
-    )  # fmt: skip
+    m = Model()
+    m.q_index, m.qd_index, m.q_nom, m.origin_xy = a(q_index), a(qd_index), a(q_nom), a(origin)
+    m.base_com, m.contact_threshold = wp.vec3(*base_com), threshold
+    d = SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), actions=a(actions), contact_force=a(contact),
+                        projected_gravity=wp.zeros((W, 3), dtype=wp.float32, device=DEVICE))
+    obs = Observations(W, D, DEVICE)
+    obs.skill.assign(skill)
+    pack_observations(m, d, obs)
+    policy, critic, state, gravity = obs.policy, obs.critic, obs.state, d.projected_gravity
 
     R = _rotation_matrix(joint_q[:, 3:7].astype(np.float64))
     v_com, omega = joint_qd[:, 0:3].astype(np.float64), joint_qd[:, 3:6].astype(np.float64)
@@ -92,8 +94,6 @@ def test_pack_observations_matches_numpy() -> None:
 
     tol = dict(rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(gravity.numpy(), g_b, **tol)
-    np.testing.assert_allclose(lin.numpy(), v_b, **tol)
-    np.testing.assert_allclose(ang.numpy(), omega_b, **tol)
 
     expected = {
         "base_lin_vel": v_b,
@@ -108,29 +108,38 @@ def test_pack_observations_matches_numpy() -> None:
         "base_pos": np.concatenate([joint_q[:, 0:2] - origin, joint_q[:, 2:3]], axis=1),
     }
     for buf, fields in (
-        (policy, with_skill(POLICY_FIELDS, D)),
-        (critic, with_skill(CRITIC_FIELDS, D)),
+        (policy, POLICY_FIELDS + (("skill", D),)),
+        (critic, CRITIC_FIELDS + (("skill", D),)),
         (state, STATE_FIELDS),
     ):
         out = buf.numpy()
         for name, sl in slices(fields).items():
             np.testing.assert_allclose(out[:, sl], expected[name], err_msg=name, **tol)
 
-    state_only = wp.zeros((W, STATE_DIM), dtype=wp.float32, device=DEVICE)
-    gravity_only = wp.zeros((W, 3), dtype=wp.float32, device=DEVICE)
-    pack_state(
-        a(joint_q), a(joint_qd), a(q_index), a(qd_index), a(q_nom), wp.vec3(*base_com), a(origin),
-        state_only, gravity_only,
-    )  # fmt: skip
-    np.testing.assert_array_equal(state_only.numpy(), state.numpy())
-    np.testing.assert_array_equal(gravity_only.numpy(), gravity.numpy())
+    pre_reset = SimpleNamespace(joint_q=d.joint_q, joint_qd=d.joint_qd,
+                                next_state=wp.zeros((W, STATE_DIM), dtype=wp.float32, device=DEVICE),
+                                projected_gravity=wp.zeros((W, 3), dtype=wp.float32, device=DEVICE))
+    pack_state(m, pre_reset)
+    np.testing.assert_array_equal(pre_reset.next_state.numpy(), state.numpy())
+    np.testing.assert_array_equal(pre_reset.projected_gravity.numpy(), gravity.numpy())
 
 
 def test_pack_observations_rejects_wrong_widths() -> None:
     z = lambda *s: wp.zeros(s, dtype=wp.float32, device=DEVICE)  # noqa: E731
-    i = wp.zeros(12, dtype=wp.int32, device=DEVICE)
+    obs = Observations(W, D, DEVICE)
+    obs.policy = z(W, POLICY_DIM)
+    d = SimpleNamespace(joint_q=z(W, 19), joint_qd=z(W, 18), actions=z(W, 12), contact_force=z(W, 17),
+                        projected_gravity=z(W, 3))
     with pytest.raises(ValueError, match="observation buffers"):
-        pack_observations(
-            z(W, 19), z(W, 18), i, i, z(12), wp.vec3(), z(W, 12), z(W, 17), 1.0, z(W, 2), z(W, D),
-            z(W, POLICY_DIM), z(W, CRITIC_DIM + D), z(W, STATE_DIM), z(W, 3), z(W, 3), z(W, 3),
-        )  # fmt: skip
+        pack_observations(Model(), d, obs)
+
+
+def test_a_buffer_is_taken_from_the_one_source_that_has_it() -> None:
+    z = lambda *s: wp.zeros(s, dtype=wp.float32, device=DEVICE)  # noqa: E731
+    obs = Observations(W, D, DEVICE)
+    d = SimpleNamespace(joint_q=z(W, 19), joint_qd=z(W, 18), actions=z(W, 12), projected_gravity=z(W, 3))
+    with pytest.raises(ValueError, match="0 of the given sources hold 'contact_force'"):
+        pack_observations(Model(), d, obs)
+    d.contact_force, d.skill = z(W, 17), z(W, D)
+    with pytest.raises(ValueError, match="2 of the given sources hold 'skill'"):
+        pack_observations(Model(), d, obs)

@@ -1,8 +1,11 @@
 """PD kernels against the formula in numpy."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import warp as wp
 
+from kernels.model import Model
 from kernels.pd import action_to_target, pd_torques
 
 W = 7
@@ -18,9 +21,11 @@ def test_action_to_target_matches_numpy() -> None:
     rng = np.random.default_rng(0)
     actions = rng.normal(size=(W, 12)).astype(np.float32)
     q_nom = rng.uniform(-1, 1, size=12).astype(np.float32)
-    out = wp.zeros((W, 12), dtype=wp.float32, device=DEVICE)
-    action_to_target(wp.array(actions, device=DEVICE), wp.array(q_nom, device=DEVICE), 0.5, out)
-    np.testing.assert_allclose(out.numpy(), q_nom + 0.5 * actions, rtol=1e-6, atol=1e-6)
+    m = Model()
+    m.q_nom, m.action_scale = wp.array(q_nom, device=DEVICE), 0.5
+    d = SimpleNamespace(actions=wp.array(actions, device=DEVICE), q_target=wp.zeros((W, 12), dtype=wp.float32, device=DEVICE))
+    action_to_target(m, d)
+    np.testing.assert_allclose(d.q_target.numpy(), q_nom + 0.5 * actions, rtol=1e-6, atol=1e-6)
 
 
 def test_pd_torques_match_numpy_with_clipping() -> None:
@@ -32,18 +37,11 @@ def test_pd_torques_match_numpy_with_clipping() -> None:
     kp, kd, limit = 80.0, 2.0, 40.0
     joint_f = wp.array(np.full((W, 18), 123.0, np.float32), device=DEVICE)
     tau = wp.zeros((W, 12), dtype=wp.float32, device=DEVICE)
-    pd_torques(
-        wp.array(joint_q, device=DEVICE),
-        wp.array(joint_qd, device=DEVICE),
-        wp.array(q_target, device=DEVICE),
-        wp.array(q_index, device=DEVICE),
-        wp.array(qd_index, device=DEVICE),
-        kp,
-        kd,
-        limit,
-        joint_f,
-        tau,
-    )
+    m = Model()
+    m.q_index, m.qd_index = wp.array(q_index, device=DEVICE), wp.array(qd_index, device=DEVICE)
+    m.kp, m.kd, m.effort_limit = kp, kd, limit
+    a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
+    pd_torques(m, SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), q_target=a(q_target), joint_f=joint_f, tau=tau))
     raw = kp * (q_target - joint_q[:, q_index]) - kd * joint_qd[:, qd_index]
     expected_tau = np.clip(raw, -limit, limit)
     assert np.any(np.abs(raw) > limit) and np.any(np.abs(raw) < limit), "inputs must exercise both regimes"

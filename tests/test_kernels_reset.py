@@ -1,8 +1,11 @@
 """Masked reset: only masked worlds change, spawns are in range and deterministic."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import warp as wp
 
+from kernels.model import Model
 from kernels.reset import reset_worlds
 
 W = 7
@@ -29,12 +32,10 @@ class Buffers:
         return {k: v.numpy().copy() for k, v in vars(self).items()}
 
     def reset(self, mask: np.ndarray, q_index: np.ndarray, q_nom: np.ndarray, origin: np.ndarray, seed: int) -> None:
-        reset_worlds(
-            wp.array(mask, dtype=wp.bool, device=DEVICE), wp.array(q_index, device=DEVICE),
-            wp.array(q_nom, device=DEVICE), wp.array(origin, device=DEVICE), seed, HEIGHT, XY_RANGE, YAW_RANGE,
-            NOISE, self.reset_count, self.joint_q, self.joint_qd, self.episode_length, self.actions,
-            self.prev_actions, self.prev_joint_vel, self.feet_air_time, self.episode_sums, self.spawn_xy,
-        )  # fmt: skip
+        m = Model()
+        m.q_index, m.q_nom, m.origin_xy = (wp.array(x, device=DEVICE) for x in (q_index, q_nom, origin))
+        m.seed, m.spawn_height, m.spawn_xy_range, m.spawn_yaw_range, m.joint_noise = seed, HEIGHT, XY_RANGE, YAW_RANGE, NOISE
+        reset_worlds(m, SimpleNamespace(reset_mask=wp.array(mask, dtype=wp.bool, device=DEVICE), **vars(self)))
 
 
 def _setup(seed: int = 8):

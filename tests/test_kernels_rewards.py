@@ -1,9 +1,12 @@
 """Every reward term against a numpy reference, and the air-time bookkeeping over several steps."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import warp as wp
 
+from kernels.model import Model
 from kernels.rewards import NUM_TERMS, TERMS, compute_rewards, weight_vector
 
 W = 7
@@ -27,15 +30,19 @@ class Buffers:
         self.prev_joint_vel = z(W, 12)
         self.episode_sums = z(W, NUM_TERMS)
         self.terms = z(W, NUM_TERMS)
-        self.total = z(W)
+        self.reward = z(W)
 
     def step(self, s: dict[str, np.ndarray], q_index: np.ndarray, qd_index: np.ndarray, q_nom: np.ndarray) -> None:
         a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
-        compute_rewards(
-            a(s["joint_q"]), a(s["joint_qd"]), a(q_index), a(qd_index), a(q_nom), a(s["actions"]), a(s["tau"]),
-            a(s["gravity"]), a(s["contact"]), self.weights, THRESHOLD, DT, HEIGHT_TARGET, VEL_LIMIT, AIR_TARGET,
-            self.feet_air_time, self.prev_actions, self.prev_joint_vel, self.episode_sums, self.terms, self.total,
-        )  # fmt: skip
+        m = Model()
+        m.q_index, m.qd_index, m.q_nom, m.weights = a(q_index), a(qd_index), a(q_nom), self.weights
+        m.contact_threshold, m.dt, m.base_height_target = THRESHOLD, DT, HEIGHT_TARGET
+        m.joint_vel_limit, m.air_time_target = VEL_LIMIT, AIR_TARGET
+        d = SimpleNamespace(
+            joint_q=a(s["joint_q"]), joint_qd=a(s["joint_qd"]), actions=a(s["actions"]), tau=a(s["tau"]),
+            projected_gravity=a(s["gravity"]), contact_force=a(s["contact"]), **{k: v for k, v in vars(self).items() if k != "weights"},
+        )
+        compute_rewards(m, d)
 
 
 def _random_state(rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -97,7 +104,7 @@ def test_every_term_and_bookkeeping_over_several_steps() -> None:
         terms = raw * weights
         sums += terms
         np.testing.assert_allclose(buf.terms.numpy(), terms, rtol=1e-4, atol=1e-7)
-        np.testing.assert_allclose(buf.total.numpy(), terms.sum(1), rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(buf.reward.numpy(), terms.sum(1), rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(buf.episode_sums.numpy(), sums, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(buf.feet_air_time.numpy(), air_next, rtol=1e-6, atol=1e-7)
         np.testing.assert_array_equal(buf.prev_actions.numpy(), s["actions"])
@@ -151,7 +158,7 @@ def test_inactive_and_non_finite_terms_score_zero() -> None:
     inactive = [k for k in range(NUM_TERMS) if k not in active]
     assert np.all(t[:, inactive] == 0.0)
     assert t[2, TERMS.index("energy")] == 0.0 and np.all(t[np.arange(W) != 2, TERMS.index("energy")] < 0)
-    assert np.all(np.isfinite(buf.total.numpy())) and np.all(np.isfinite(buf.episode_sums.numpy()))
+    assert np.all(np.isfinite(buf.reward.numpy())) and np.all(np.isfinite(buf.episode_sums.numpy()))
 
 
 def test_weight_vector() -> None:

@@ -1,8 +1,11 @@
 """Time-outs, base contact and non-finite worlds."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import warp as wp
 
+from kernels.model import Model
 from kernels.terminations import compute_terminations
 
 W = 7
@@ -13,17 +16,17 @@ THRESHOLD = 1.0
 class Buffers:
     def __init__(self, episode_length: np.ndarray) -> None:
         self.episode_length = wp.array(episode_length.astype(np.int32), device=DEVICE)
-        self.non_finite_count = wp.zeros(1, dtype=wp.int32, device=DEVICE)
+        self.nonfinite_count = wp.zeros(1, dtype=wp.int32, device=DEVICE)
         self.done = wp.zeros(W, dtype=wp.float32, device=DEVICE)
         self.time_out = wp.zeros(W, dtype=wp.float32, device=DEVICE)
         self.reset_mask = wp.zeros(W, dtype=wp.bool, device=DEVICE)
 
     def step(self, joint_q, joint_qd, contact, max_len: int, on_base_contact: bool) -> None:
         a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
-        compute_terminations(
-            a(joint_q), a(joint_qd), a(contact), THRESHOLD, max_len, on_base_contact,
-            self.episode_length, self.non_finite_count, self.done, self.time_out, self.reset_mask,
-        )  # fmt: skip
+        m = Model()
+        m.contact_threshold, m.max_episode_length, m.terminate_on_base_contact = THRESHOLD, max_len, on_base_contact
+        given = SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), contact_force=a(contact))
+        compute_terminations(m, SimpleNamespace(**vars(given), **vars(self)))
 
 
 def _state(rng):
@@ -49,7 +52,7 @@ def test_time_out_base_contact_and_nan() -> None:
     np.testing.assert_array_equal(buf.time_out.numpy(), [0, 0, 1, 0, 0, 0, 0])
     np.testing.assert_array_equal(buf.done.numpy(), [0, 0, 1, 1, 1, 0, 1])
     np.testing.assert_array_equal(buf.reset_mask.numpy(), buf.done.numpy().astype(bool))
-    assert buf.non_finite_count.numpy()[0] == 1
+    assert buf.nonfinite_count.numpy()[0] == 1
 
     # Without base-contact terminations only the time-outs and the NaN world end; the counter accumulates.
     buf = Buffers(lengths)
@@ -57,9 +60,9 @@ def test_time_out_base_contact_and_nan() -> None:
     buf.step(joint_q, joint_qd, contact, 10, False)
     np.testing.assert_array_equal(buf.time_out.numpy(), [0, 0, 1, 1, 0, 0, 0])
     np.testing.assert_array_equal(buf.done.numpy(), [1, 0, 1, 1, 0, 0, 1])
-    assert buf.non_finite_count.numpy()[0] == 2
+    assert buf.nonfinite_count.numpy()[0] == 2
     buf.step(joint_q, joint_qd, contact, 10, False)
-    assert buf.non_finite_count.numpy()[0] == 4
+    assert buf.nonfinite_count.numpy()[0] == 4
 
 
 def test_reset_mask_is_a_torch_bool_view() -> None:

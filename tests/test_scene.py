@@ -7,7 +7,8 @@ import pytest
 import warp as wp
 
 from csd.config import SceneConfig
-from csd.scene import CONTACT_GROUPS, Scene, describe
+from csd.scene import Scene, describe
+from kernels.layout import CONTACT_GROUPS, FOOT_GROUPS
 from robots import ANYMAL_C
 
 KP, KD = 120.0, 3.0
@@ -118,7 +119,7 @@ def test_stands_contacts_and_independent_worlds(scene):
     scene.update_contacts()
     f = scene.contact_force.numpy()
     assert f.shape == (2, CONTACT_GROUPS)
-    assert np.all(f[:, 13:17] > 20.0), f  # every foot carries weight
+    assert np.all(f[:, list(FOOT_GROUPS)] > 20.0), f  # every foot carries weight
     assert np.all(f[:, 0] == 0.0), f  # the base does not touch
     weight = sum(b.mass for b in ANYMAL_C.bodies) * 9.81
     np.testing.assert_allclose(f.sum(axis=1), weight, rtol=0.1)
@@ -130,7 +131,7 @@ def test_stands_contacts_and_independent_worlds(scene):
     qd = scene.joint_qd_2d.numpy()
     qd[1, 3] = 2.0
     scene.joint_qd_2d.assign(qd)
-    scene.reset_worlds(wp.array([1, 1], dtype=wp.int32, device="cpu"))
+    scene.reset_worlds(wp.array([True, True], dtype=wp.bool, device="cpu"))
     simulate(scene, 100)
     q = scene.joint_q_2d.numpy()
     np.testing.assert_allclose(q[0], world0_at_100, atol=1e-5)
@@ -157,6 +158,6 @@ def test_bad_inputs(tmp_path):
 
 def test_reset_mask_validation(scene):
     with pytest.raises(ValueError, match="world_mask"):
-        scene.reset_worlds(wp.zeros(3, dtype=wp.int32, device="cpu"))
+        scene.reset_worlds(wp.zeros(3, dtype=wp.bool, device="cpu"))
     with pytest.raises(ValueError, match="world_mask"):
-        scene.reset_worlds(wp.zeros(2, dtype=wp.float32, device="cpu"))
+        scene.reset_worlds(wp.zeros(2, dtype=wp.int32, device="cpu"))
