@@ -36,9 +36,9 @@ from kernels.layout import NUM_JOINTS, NUM_LEGS
 from kernels.model import Model
 
 # The buffers that carry an episode from one step to the next (the rest are rewritten before they are
-# read): with the scene's state, what state_dict() saves.
+# read; the observations are repacked from these): with the scene's state, what state_dict() saves.
 _CARRIED = ("actions", "prev_actions", "prev_joint_vel", "feet_air_time", "episode_sums", "episode_length",
-            "reset_count", "nonfinite_count", "spawn_xy")
+            "reset_count", "nonfinite_count", "spawn_xy", "contact_force")
 
 
 class AnymalEnv(VecEnv):
@@ -215,29 +215,22 @@ class AnymalEnv(VecEnv):
         """(num_envs, skill_dim) the skills of the current observation set."""
         return self._skills_t[self._parity]
 
-    @property
-    def nonfinite_resets(self) -> torch.Tensor:
-        """Worlds reset because their state was not finite, since construction (device scalar)."""
-        return wp.to_torch(self.d.nonfinite_count)[0]
-
-    @property
-    def reward_terms_t(self) -> torch.Tensor:
-        """(num_envs, len(TERMS)) this step's weighted reward terms, one column per term."""
-        return self._terms_t
-
-    def reset(self) -> None:
-        """Reset every world (spawn pose, nominal joints, zeroed episode buffers) and redraw skills."""
-        self.d.reset_mask.fill_(True)
-        self._reset_masked()
-        self._pack_observations()
+    def reset(self) -> TensorDict:
+        """Reset every world (spawn pose, nominal joints, zeroed episode buffers), redraw skills and
+        return the observations."""
+        with self._on_stream():
+            self.d.reset_mask.fill_(True)
+            self._reset_masked()
+            self._pack_observations()
+        return self.get_observations()
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Everything the next step reads, so that a resumed run continues its episodes exactly: the
         scene's physics state, the episode buffers (counters, previous actions, air times, the reset
-        streams' counters), this step's contacts and the skills."""
+        streams' counters), this step's contacts and the skills (copies)."""
         t = wp.to_torch
         out = {f"scene.{k}": v for k, v in self.scene.state_dict().items()}
-        out |= {name: t(getattr(self.d, name)).clone() for name in _CARRIED + ("contact_force",)}
+        out |= {name: t(getattr(self.d, name)).clone() for name in _CARRIED}
         return out | {"skill": self._skill_t.clone()}
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
@@ -250,7 +243,7 @@ class AnymalEnv(VecEnv):
                 raise ValueError(f"AnymalEnv state {name!r} has shape {tuple(value.shape)}, this env {tuple(ours[name].shape)}")
         with self._on_stream():
             self.scene.load_state_dict({k.removeprefix("scene."): v for k, v in state.items() if k.startswith("scene.")})
-            for name in _CARRIED + ("contact_force",):
+            for name in _CARRIED:
                 wp.to_torch(getattr(self.d, name)).copy_(state[name])
             self._skill_t.copy_(state["skill"])
             self._pack_observations()

@@ -343,10 +343,6 @@ class Scene:
         without the iteration limits) over every step since construction."""
         return self._overflow_seen
 
-    def overflowed(self) -> bool:
-        """Whether any world's contact or constraint buffers overflowed since construction (host sync)."""
-        return bool(np.any(self._overflow_seen.numpy()))
-
 
 def describe(scene: Scene) -> str:
     """Bodies, masses, joints and joint order as loaded, for ``csd scene info``."""

@@ -57,7 +57,7 @@ class Model:
 _SUFFIXES = ("_inout", "_in", "_out")
 
 
-def buffer_names(kernel) -> list[tuple[str, str]]:
+def _buffer_names(kernel) -> list[tuple[str, str]]:
     """(argument, field) of each buffer argument of ``kernel``, in order (every argument but ``m``)."""
     out = []
     for arg in kernel.adj.args[1:]:
@@ -71,9 +71,9 @@ def buffer_names(kernel) -> list[tuple[str, str]]:
 def launch(kernel, dim: int | tuple[int, ...], m: Model, *sources) -> None:
     """Launch ``kernel`` over ``dim`` threads with ``m`` and each buffer taken from the one source that has its field."""
     args = [m]
-    for arg, field in buffer_names(kernel):
+    for arg, field in _buffer_names(kernel):
         found = [s for s in sources if hasattr(s, field)]
         if len(found) != 1:
             raise ValueError(f"kernel {kernel.key}: {len(found)} of the given sources hold {field!r} (for {arg})")
         args.append(getattr(found[0], field))
-    wp.launch(kernel, dim=dim, inputs=args, device=m.q_nom.device)
+    wp.launch(kernel, dim=dim, inputs=args, device=args[1].device)

@@ -63,7 +63,7 @@ def test_random_actions_no_nan_and_deterministic():
     for x, y in zip(a, b, strict=True):
         assert torch.isfinite(x).all()
         assert torch.equal(x, y)
-    assert [int(e.nonfinite_resets) for e in envs] == [0, 0]
+    assert [int(e.d.nonfinite_count.numpy()[0]) for e in envs] == [0, 0]
 
 
 def test_previous_observation_survives_the_next_step(env):
@@ -88,7 +88,7 @@ def test_zero_actions_stand_for_a_whole_episode():
 
 def test_reward_terms_are_named_columns_that_sum_to_the_reward(env):
     _, rew, _, extras = env.step(torch.zeros(env.num_envs, 12))
-    terms = env.reward_terms_t
+    terms = wp.to_torch(env.d.terms)
     assert terms.shape == (env.num_envs, len(rewards.TERMS))
     torch.testing.assert_close(terms.sum(1), rew)
     for name in rewards.TERMS:
@@ -144,7 +144,7 @@ def test_contact_gap_and_buffer_sizes_change_cost_not_dynamics():
             n += int(env.scene.solver.mjw_data.nacon.numpy()[0])
         states[name], contacts[name] = torch.stack(out), n
         rows[name] = env.scene.max_constraints_per_world
-        assert not env.scene.overflowed(), name
+        assert not env.scene.overflow_bits.numpy().any(), name
     assert contacts["default"] < contacts["wide"] / 2, contacts
     assert rows["default"] < rows["wide"] / 2, rows
     torch.testing.assert_close(states["default"], states["wide"], rtol=0.0, atol=1e-6)
@@ -160,12 +160,12 @@ def test_overflow_counts_full_buffers_not_iteration_limits():
     for a in flailing:
         _, _, _, extras = limited.step(a)
     assert int(limited.scene.observables.overflow.numpy().max()) != 0, "the limits were not hit: no test"
-    assert not limited.scene.overflowed()
+    assert not limited.scene.overflow_bits.numpy().any()
     # Two contacts for four feet on the ground (landed from the spawn height after about 10 steps).
     small = AnymalEnv(dataclasses.replace(base, scene=dataclasses.replace(base.scene, contact_capacity=2)), device="cpu")
     for _ in range(20):
         _, _, _, extras = small.step(torch.zeros(2, 12))
-    assert small.scene.overflowed()
+    assert small.scene.overflow_bits.numpy().any()
     assert float(extras["log"]["/solver/overflow_worlds_max"]) == 2.0
 
 
@@ -273,7 +273,7 @@ def test_a_non_finite_world_is_reset_alone_counted_and_recovers():
     _, rew, done, extras = env.step(torch.zeros(3, 12))
     twin_obs, _, _, _ = twin.step(torch.zeros(3, 12))
     assert done.tolist() == [0.0, 1.0, 0.0] and extras["time_outs"].tolist() == [0.0, 0.0, 0.0]
-    assert int(env.nonfinite_resets) == 1
+    assert int(env.d.nonfinite_count.numpy()[0]) == 1
     assert torch.isfinite(rew).all()
     kept = [0, 2]
     assert torch.equal(env.get_observations()["state"][kept], twin_obs["state"][kept]), "other worlds untouched"
@@ -281,7 +281,7 @@ def test_a_non_finite_world_is_reset_alone_counted_and_recovers():
         obs, rew, done, _ = env.step(torch.zeros(3, 12))
         assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
         assert not done.any()
-    assert int(env.nonfinite_resets) == 1
+    assert int(env.d.nonfinite_count.numpy()[0]) == 1
 
 
 class _Draws:
@@ -343,7 +343,8 @@ def test_reset_starts_every_episode_again():
     first = wp.to_torch(env.scene.joint_q_2d).clone()
     for _ in range(3):
         env.step(torch.rand(2, 12) - 0.5)
-    env.reset()
+    obs = env.reset()
+    assert obs is env.get_observations()
     assert torch.all(env.episode_length_buf == 0)
     q = wp.to_torch(env.scene.joint_q_2d)
     torch.testing.assert_close(q[:, 2], torch.full((2,), env.cfg.spawn_height))

@@ -55,7 +55,7 @@ def test_zero_actions_stand_for_an_episode_on_cuda():
     assert not ended_early.any()
     z = extras["next_state"][:, STATE["base_pos"]][:, 2]
     assert z.min() > 0.45 and z.max() < 0.6
-    assert not env.scene.overflowed()
+    assert not env.scene.overflow_bits.numpy().any()
 
 
 def test_cuda_graph_matches_cpu_steps():

@@ -115,7 +115,7 @@ def test_stands_contacts_and_independent_worlds(scene):
     q = scene.joint_q_2d.numpy()
     assert np.all(np.isfinite(q)) and np.all(np.isfinite(scene.joint_qd_2d.numpy()))
     assert np.all((q[:, 2] > 0.48) & (q[:, 2] < 0.58)), q[:, 2]
-    assert not scene.overflowed()
+    assert not scene.overflow_bits.numpy().any()
     scene.update_contacts()
     f = scene.contact_force.numpy()
     assert f.shape == (2, CONTACT_GROUPS)
