@@ -199,7 +199,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
                     "device": device, "changed": changed, "git": git_revision(),
                 })
         # A resume that restored the env's state continues its episodes; any other start begins them all at once.
-        fresh_episodes = resume is None or not hasattr(env, "load_state_dict")
+        fresh_episodes = resume is None or "env_state" not in loaded or runner.is_distributed
         if remaining > 0:
             runner.learn(remaining, init_at_random_ep_len=cfg.random_episode_start and fresh_episodes)
         elif rank == 0:

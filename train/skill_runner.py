@@ -325,8 +325,7 @@ class SkillRunner(OnPolicyRunner):
         if self.skill_sampler is not None:
             saved["rng"]["skill_sampler"] = self.skill_sampler.state_dict()
         saved["env"] = {"kind": self.env.kind, "settings": self.env.settings()}
-        if hasattr(self.env, "state_dict"):
-            saved["env_state"] = self.env.state_dict()
+        saved["env_state"] = self.env.state_dict()
         # Serialised in memory first, so that a failed write is a plain OSError with its cause (torch's
         # own file writer reports a full disk as an internal position mismatch).
         data = io.BytesIO()
@@ -371,7 +370,7 @@ class SkillRunner(OnPolicyRunner):
                 torch.cuda.set_rng_state(rng["cuda"].cpu(), self.device)
             if "skill_sampler" in rng and self.skill_sampler is not None:
                 self.skill_sampler.load_state_dict(rng["skill_sampler"])
-            if "env_state" in loaded and hasattr(self.env, "load_state_dict"):
+            if "env_state" in loaded:
                 self.env.load_state_dict(loaded["env_state"])
         return loaded["infos"]
 

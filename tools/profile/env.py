@@ -58,7 +58,7 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
     for _ in range(warmup):
         raw_step()
     raw_s = time_calls(raw_step, steps, device)
-    env.reset_all()
+    env.reset()
 
     # Stage split, ungraphed, synchronised between stages.
     iterations_seen = SolverIterations(env.scene)  # of every substep
