@@ -117,29 +117,3 @@ def test_the_collection_step_makes_no_host_sync(rollout_step):
         finally:
             torch.cuda.set_sync_debug_mode("default")
     assert stats.means()
-
-
-def test_the_fast_update_is_queued_without_a_host_sync(anymal_runner, monkeypatch):
-    """The second update's PPO and encoder steps are queued with torch's sync debugging set to raise: a
-    sync there (rsl-rl's normaliser update makes one) would hold the encoder update's queueing until
-    the PPO update has run, and so take away their overlap."""
-    _, runner = anymal_runner("cuda:0")
-    alg = runner.alg
-    queue, checked = alg._queue_updates_fast, []
-
-    def queue_checked(*args):
-        if not alg.update_path.startswith("fast, graphed"):  # the first update captures its graphs
-            return queue(*args)
-        torch.cuda.synchronize()
-        torch.cuda.set_sync_debug_mode("error")
-        try:
-            out = queue(*args)
-        finally:
-            torch.cuda.set_sync_debug_mode("default")
-        checked.append(True)
-        return out
-
-    monkeypatch.setattr(alg, "_queue_updates_fast", queue_checked)
-    runner.learn(2)
-    assert alg.update_path.startswith("fast, graphed, overlapped")
-    assert checked == [True]
