@@ -12,8 +12,8 @@ the host, Adam's per-parameter loops), not by arithmetic. Here
 * losses are summed on the device and read once, at the end of the update;
 * the MLPs' ``Linear`` layers run through :func:`mlp_forward`, whose backward takes the bias gradient
   (the column sums of the output gradient) as a matrix-vector product instead of autograd's
-  ``sum(0)``: at 4096 worlds that reduction was the update's top kernel on an H100 (32 ms of 169 with
-  TF32, about 49 µs a call where reading the widest gradient once takes about 17).
+  ``sum(0)``: at thousands of worlds that reduction was the update's top kernel, far slower than
+  reading the gradient once (docs/PERFORMANCE.md).
 
 PyTorch's rules for CUDA graphs that this relies on: static shapes (one graph per mini-batch size),
 no host synchronisation and no random draws inside the captured step (the permutations are drawn

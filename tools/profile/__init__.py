@@ -19,8 +19,8 @@ worlds, with the training runner its caller builds (``train``; :data:`tools.prof
   so what the host's launches hide behind the device's work stays hidden, as in training;
 * per stage: the runner's loop body run stage by stage with a device synchronisation between stages,
   everything as it runs in training: on CUDA the env's physics graph is one ``physics`` stage (launched
-  kernel by kernel its solver is about 13 × slower at 4096 worlds, which would swamp the split; the env
-  split above has its parts), the learning stages graphed where they are.
+  kernel by kernel its solver is many times slower, which would swamp the split; the env split above
+  has its parts), the learning stages graphed where they are.
   ``encoder_reward`` is the rollout's intrinsic reward inside ``compute_returns`` (``returns`` the rest
   of it), ``storage`` is ``process_env_step``; ``update_other`` is what ``update`` does outside the PPO
   and encoder updates (checks, the final read-back). Times are per iteration and per 50 Hz step.
