@@ -37,12 +37,21 @@ def env() -> AnymalEnv:
     return _env()
 
 
-def test_views_are_zero_copy(env):
-    obs = env.get_observations()
-    assert obs["policy"].data_ptr() == env._obs[env._parity].policy.ptr
-    assert obs["state"].data_ptr() == env._obs[env._parity].state.ptr
+def test_step_returns_views_refilled_in_place(env):
+    """Nothing is copied out of warp: the rewards, dones and extras alias the env's buffers, the actions
+    land in the one the kernels read, and the observations alternate between two sets of buffers."""
+    a = torch.rand(env.num_envs, 12) - 0.5
+    ptrs = []
+    for _ in range(3):
+        obs, rew, done, extras = env.step(a)
+        assert obs is env.get_observations()
+        ptrs.append({k: v.data_ptr() for k, v in obs.items()})
+    assert torch.equal(wp.to_torch(env.d.actions), a)
+    assert rew.data_ptr() == env.d.reward.ptr and done.data_ptr() == env.d.done.ptr
+    assert extras["time_outs"].data_ptr() == env.d.time_out.ptr
+    assert extras["next_state"].data_ptr() == env.d.next_state.ptr
     assert env.episode_length_buf.data_ptr() == env.d.episode_length.ptr
-    assert env._actions_t.data_ptr() == env.d.actions.ptr
+    assert ptrs[2] == ptrs[0] and all(ptrs[1][k] != p for k, p in ptrs[0].items())
     # the scene's 2-D views alias Newton's state
     assert env.scene.joint_q_2d.ptr == env.scene.state.joint_q.ptr
 
@@ -101,23 +110,19 @@ def test_episode_log_is_the_mean_over_the_worlds_that_ended():
     env = _env(num_envs=6, episode_length=4, spawn_xy_range=0.3)
     g = torch.Generator().manual_seed(5)
     env.episode_length_buf.copy_(torch.tensor([0, 1, 2, 3, 1, 2], dtype=env.episode_length_buf.dtype))
+    terms = wp.to_torch(env.d.terms)
     for step in range(2):
-        env._actions_t.copy_(torch.rand(env.num_envs, 12, generator=g) - 0.5)
-        for name, stage in env.stages:
-            stage()
-            if name == "log":
-                break
-        done = env._done_t.clone()
-        sums = env._episode_sums_t.clone()
-        length = env.episode_length_buf.clone().float()
-        time_out = env._time_out_t.clone()
-        xy = env._next_state_t[:, STATE["base_pos"]][:, :2] - env._spawn_xy_t
-        for name, stage in env.stages[[n for n, _ in env.stages].index("log") + 1:]:
-            stage()
+        before = env.state_dict()
+        _, _, done, extras = env.step(torch.rand(env.num_envs, 12, generator=g) - 0.5)
         assert 0 < done.sum() < env.num_envs, step  # a mix of ended and running worlds
         ended = done > 0
+        # This step's terms complete the ended episodes' sums (the reset cleared them after the log).
+        sums = before["episode_sums"] + terms
+        length = before["episode_length"].float() + 1
+        time_out = extras["time_outs"]
+        xy = extras["next_state"][:, STATE["base_pos"]][:, :2] - before["spawn_xy"]
         dist = torch.linalg.norm(xy[ended], dim=1)
-        log = env._extras["log"]
+        log = extras["log"]
         for i, name in enumerate(rewards.TERMS):
             torch.testing.assert_close(log[f"/episode_reward/{name}"], sums[ended, i].mean(), msg=name)
         torch.testing.assert_close(log["/episode/distance_mean"], dist.mean())
@@ -169,47 +174,36 @@ def test_overflow_counts_full_buffers_not_iteration_limits():
     assert float(extras["log"]["/solver/overflow_worlds_max"]) == 2.0
 
 
-def test_masked_reset_changes_only_masked_worlds():
-    env = _env(num_envs=4, spawn_xy_range=0.5)
-    for _ in range(5):
-        env.step(torch.rand(4, 12) - 0.5)
-    before = wp.to_torch(env.scene.joint_q_2d).clone()
+def _per_world(env: AnymalEnv) -> dict[str, torch.Tensor]:
+    """The env's state, each entry as one row per world (the scene's flat joint and body arrays too)."""
+    n = env.num_envs
+    return {k: v.reshape(n, v.numel() // n) for k, v in env.state_dict().items() if v.numel() % n == 0}
+
+
+def test_the_worlds_whose_episode_ends_are_reset_alone():
+    """Worlds 1 and 3 brought to the last step of their episode: after it they alone are back at a new
+    spawn pose with cleared episode buffers; every buffer of the others is as in a twin env left alone."""
+    g = torch.Generator().manual_seed(6)
+    actions = [torch.rand(4, 12, generator=g) - 0.5 for _ in range(6)]
+    env, twin = _env(num_envs=4, spawn_xy_range=0.5), _env(num_envs=4, spawn_xy_range=0.5)
+    for a in actions[:5]:
+        env.step(a)
+        twin.step(a)
     mask = torch.tensor([False, True, False, True])
-    env._reset_mask_t.copy_(mask)
-    env._reset_masked()
-    after = wp.to_torch(env.scene.joint_q_2d)
-    assert torch.equal(after[~mask], before[~mask])
-    assert not torch.equal(after[mask], before[mask])
-    assert torch.all(env.episode_length_buf[mask] == 0)
-    torch.testing.assert_close(after[mask, 2], torch.full((2,), env.cfg.spawn_height))
-
-
-def test_the_warm_up_before_a_graph_capture_keeps_the_spawns(monkeypatch):
-    """On CUDA the env steps and resets once more before capturing its physics graph; that reset must
-    not advance the spawn draws, or one seed spawns other worlds on CUDA than on the CPU. Here the
-    capture itself is left out."""
-    fresh = _env(spawn_xy_range=0.5)
-    env = _env(spawn_xy_range=0.5)
-    monkeypatch.setattr(AnymalEnv, "capture_graph", lambda self, fn: None)
-    env._capture()
-    assert torch.equal(wp.to_torch(env.scene.joint_q_2d), wp.to_torch(fresh.scene.joint_q_2d))
-    assert torch.equal(wp.to_torch(env.d.reset_count), wp.to_torch(fresh.d.reset_count))
-
-
-def test_skill_hook_draws_for_reset_worlds_only():
-    env = _env(num_envs=3)
-    calls = []
-
-    def hook(mask: torch.Tensor, z: torch.Tensor) -> None:
-        calls.append(mask.clone())
-        z[mask] = float(len(calls))
-
-    env.set_skill_sampler(hook)
-    assert calls[0].all()
-    assert torch.all(env.get_observations()["skill"] == 1.0)
-    env._reset_mask_t.copy_(torch.tensor([False, True, False]))
-    env._reset_masked()
-    assert torch.equal(env._skill_t[:, 0], torch.tensor([1.0, 2.0, 1.0]))
+    env.episode_length_buf[mask] = env.max_episode_length - 1
+    _, _, done, extras = env.step(actions[5])
+    twin.step(actions[5])
+    assert done.bool().tolist() == mask.tolist() and extras["time_outs"].bool().tolist() == mask.tolist()
+    got, kept = _per_world(env), _per_world(twin)
+    for name in got:
+        assert torch.equal(got[name][~mask], kept[name][~mask]), name
+    q = got["scene.joint_q"]
+    assert not torch.equal(q[mask], kept["scene.joint_q"][mask])
+    torch.testing.assert_close(q[mask, 2], torch.full((2,), env.cfg.spawn_height))
+    assert torch.equal(q[mask, :2], got["spawn_xy"][mask]) and not torch.equal(got["spawn_xy"], kept["spawn_xy"])
+    assert torch.all(got["episode_length"][mask] == 0) and torch.all(got["episode_sums"][mask] == 0)
+    assert torch.equal(got["reset_count"][mask], kept["reset_count"][mask] + 1)
+    assert torch.equal(env.get_observations()["state"][~mask], twin.get_observations()["state"][~mask])
 
 
 def test_base_contact_termination_is_switchable():
@@ -219,7 +213,7 @@ def test_base_contact_termination_is_switchable():
         q = wp.to_torch(env.scene.joint_q_2d)
         q[0, 2] = 0.12
         q[0, 3:7] = torch.tensor([1.0, 0.0, 0.0, 0.0])  # (x, y, z, w): half a turn about x
-        env.scene.reset_worlds(env.d.reset_mask)
+        env.scene.reset_worlds(wp.array([True], dtype=wp.bool, device="cpu"))
         ended = False
         for _ in range(10):
             _, _, done, extras = env.step(torch.zeros(1, 12))
@@ -246,21 +240,25 @@ def test_sim_dt_must_match_the_scene():
         AnymalEnv(cfg)
 
 
-def test_a_reset_does_not_change_the_skill_of_the_step_that_ended():
-    env = _env(num_envs=2)
-    draws = iter(range(1, 100))
+def test_the_skill_hook_draws_for_every_world_then_for_the_reset_ones():
+    """A reset world gets a new skill from the hook, the others keep theirs, and the observations of the
+    step that ended the episode keep the skill it was taken under."""
+    env = _env(num_envs=3)
+    calls = []
 
     def hook(mask: torch.Tensor, z: torch.Tensor) -> None:
-        z[mask] = float(next(draws))
+        calls.append(mask.clone())
+        z[mask] = float(len(calls))
 
     env.set_skill_sampler(hook)
+    assert calls[0].all() and torch.all(env.get_observations()["skill"] == 1.0)
     env.episode_length_buf[1] = env.max_episode_length - 1  # world 1 times out at the next step
     held = env.get_observations()
-    old = held["skill"].clone()
-    obs, _, done, extras = env.step(torch.zeros(2, 12))
-    assert done.tolist() == [0.0, 1.0] and extras["time_outs"].tolist() == [0.0, 1.0]
-    assert torch.equal(held["skill"], old), "the ended step keeps the skill it was taken under"
-    assert torch.equal(obs["skill"][0], old[0]) and not torch.equal(obs["skill"][1], old[1])
+    obs, _, done, extras = env.step(torch.zeros(3, 12))
+    assert done.tolist() == [0.0, 1.0, 0.0] and extras["time_outs"].tolist() == [0.0, 1.0, 0.0]
+    assert [m.tolist() for m in calls[1:]] == [[False, True, False]]
+    assert torch.all(held["skill"] == 1.0), "the ended step keeps the skill it was taken under"
+    assert torch.equal(obs["skill"][:, 0], torch.tensor([1.0, 2.0, 1.0]))
     assert torch.equal(obs["policy"][:, -2:], obs["skill"])
 
 
