@@ -15,12 +15,30 @@ pytestmark = [pytest.mark.gpu, pytest.mark.skipif(not torch.cuda.is_available(),
 STATE = obs_k.slices(obs_k.STATE_FIELDS)
 
 
-def test_graph_is_captured_and_views_are_zero_copy():
+def test_step_replays_the_captured_physics_and_returns_views():
+    """The physics of a step is the graph captured at construction (the Python ``simulate`` runs only
+    with ``use_graph`` off), and the step's tensors are CUDA views of the env's buffers, refilled in place."""
     env = AnymalEnv(EnvConfig(num_envs=64), device="cuda:0")
-    assert env._graph is not None
-    obs = env.get_observations()
-    assert obs["policy"].device.type == "cuda"
-    assert obs["policy"].data_ptr() == env._obs[env._parity].policy.ptr
+    calls, simulate = [], env.simulate
+
+    def counted() -> None:
+        calls.append(1)
+        simulate()
+
+    env.simulate = counted
+    a = torch.rand(env.num_envs, 12, device="cuda:0") - 0.5
+    start = env.get_observations()["state"].clone()
+    ptrs = []
+    for use_graph in (True, True, False):
+        env.use_graph = use_graph
+        obs, rew, _, extras = env.step(a)
+        ptrs.append(obs["policy"].data_ptr())
+        if len(ptrs) == 1:
+            assert not calls and not torch.equal(extras["next_state"], start), "the graph moved the worlds"
+    assert len(calls) == 1
+    assert obs["policy"].device.type == "cuda" and rew.data_ptr() == env.d.reward.ptr
+    assert torch.equal(wp.to_torch(env.d.actions), a)
+    assert ptrs[2] == ptrs[0] != ptrs[1]
 
 
 @wp.kernel
@@ -37,7 +55,7 @@ def test_capture_graph_records_the_launches_of_fn():
     def fn() -> None:
         wp.launch(_add_one, dim=8, inputs=[x], device="cuda:0")
 
-    with env._on_stream():
+    with wp.ScopedStream(wp.stream_from_torch(torch.cuda.current_stream())):  # the stream env.step works on
         fn()
         graph = env.capture_graph(fn)
         wp.capture_launch(graph)
@@ -61,10 +79,11 @@ def test_zero_actions_stand_for_an_episode_on_cuda():
 def test_cuda_graph_matches_cpu_steps():
     g = torch.Generator().manual_seed(0)
     actions = [torch.rand(4, 12, generator=g) - 0.5 for _ in range(10)]
-    out, dones, spawns = {}, {}, {}
+    out, dones, spawns, resets = {}, {}, {}, {}
     for device in ("cpu", "cuda:0"):
         env = AnymalEnv(EnvConfig(num_envs=4), device=device)
         spawns[device] = env.get_observations()["state"].cpu().clone()
+        resets[device] = env.state_dict()["reset_count"].cpu()
         states, done = [], []
         for a in actions:
             obs, _, d, _ = env.step(a.to(device))
@@ -74,6 +93,7 @@ def test_cuda_graph_matches_cpu_steps():
     # The same seed spawns the same worlds (the CUDA env's warm-up before its graph capture resets the
     # worlds once more, which must not advance the spawn draws).
     torch.testing.assert_close(spawns["cuda:0"], spawns["cpu"], atol=1e-5, rtol=1e-5)
+    assert torch.equal(resets["cuda:0"], resets["cpu"])
     # Per step: the largest difference, and in which world and state field, so that a failure tells
     # divergence that grows step by step (rounding amplified by contacts) from a jump (a reset).
     fields = [name for name, width in obs_k.STATE_FIELDS for _ in range(width)]
