@@ -19,6 +19,9 @@ HEADING_TOLERANCE = 0.26
 SLOW_SPEED = 0.5
 """[m/s] episodes whose mean base speed is below this count as slow skills in the speed summary."""
 
+SKILL_FRACTION = 0.9
+"""Time to skills: when a training curve first reaches this fraction of its final level."""
+
 
 def episode_mean_speed(velocity: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Mean over the masked samples of the speed ‖v‖ of each world.
@@ -217,3 +220,27 @@ def goal_summary(segments: list[dict[str, np.ndarray]], success: np.ndarray, fel
     if heading:
         summary["heading_error_mean"] = _nan_stat(joined("heading_error"), np.nanmean)
     return summary
+
+
+def time_to_fraction(curve: np.ndarray, fraction: float = SKILL_FRACTION, window: int | None = None) -> dict | None:
+    """When a training curve (one value per iteration, NaN where nothing was measured) first reaches
+    ``fraction`` of its final level → ``{"index", "final"}``, or ``None`` for a curve without a positive
+    final level (nothing learnt to reach a fraction of).
+
+    Both sides are averaged over ``window`` measured values (default: the last 5 % of them, at least one),
+    so a single lucky iteration neither sets the final level nor counts as reaching it: ``final`` is the
+    mean of the last ``window`` values, and ``index`` the first iteration whose trailing mean of
+    ``window`` values is at least ``fraction × final``.
+    """
+    curve = np.asarray(curve, dtype=np.float64)
+    measured = np.flatnonzero(np.isfinite(curve))
+    if measured.size == 0:
+        return None
+    window = window or max(1, measured.size // 20)
+    values = curve[measured]
+    trailing = np.convolve(values, np.ones(window) / window, mode="valid")  # trailing[k]: values[k:k+window]
+    final = float(trailing[-1])
+    if final <= 0:
+        return None
+    reached = np.flatnonzero(trailing >= fraction * final)[0]
+    return {"index": int(measured[reached + window - 1]), "final": final}

@@ -22,7 +22,8 @@ from train.evaluation.coverage import evaluate_coverage
 from train.evaluation.goal import GOAL_MIN_DISTANCE, goal_skill_fn, random_goal_sets, read_goals
 from train.evaluation.loading import CPU_MAX_WORLDS, load_run
 from train.evaluation.rollouts import rollout
-from train.runner import ITERATION_TAG, train
+from train.runner import train
+from train.skill_runner import ITERATION_TAG, TIME_TAGS
 
 EPISODE = 20
 ITERATIONS = 3
@@ -310,6 +311,8 @@ def _logged_run(run_dir: Path, pieces: list[dict[int, tuple[float, float]]]) -> 
             for it, (mean, top) in piece.items():
                 w.add_scalar(CURVE_TAGS[0], mean, it)
                 w.add_scalar(CURVE_TAGS[1], top, it)
+                for tag, seconds in zip(TIME_TAGS, (0.25, 0.5)):  # collection, learning
+                    w.add_scalar(tag, seconds, it)
         (event,) = piece_dir.glob("events.out.tfevents.*")
         target = run_dir / f"{event.name}.{k}"
         event.rename(target)
@@ -327,6 +330,7 @@ def test_curves_read_resumed_logs_against_env_steps(tmp_path):
     np.testing.assert_array_equal(c["env_steps"], (np.arange(9) + 1) * cfg.env.num_envs * cfg.ppo.num_steps_per_env)
     np.testing.assert_allclose(c[CURVE_TAGS[0]], [merged[i][0] for i in range(9)], rtol=1e-6)
     np.testing.assert_allclose(c[CURVE_TAGS[1]], [merged[i][1] for i in range(9)], rtol=1e-6)
+    np.testing.assert_allclose(c["wall_s"], 0.75 * np.arange(1, 10))  # the iterations logged twice count once
 
 
 def test_curves_command(tmp_path):
@@ -338,6 +342,9 @@ def test_curves_command(tmp_path):
     data = json.loads((out / "curves.json").read_text())
     assert list(data) == ["A", "B"] and data["A"][CURVE_TAGS[1]] == [2.0, 3.0]
     assert data["B"]["env_steps"] == [60, 120] and data["B"]["no_episode_end"] == 0  # 12 worlds × 5 steps
+    # 90 % of the final 1.5 m is first reached at the second iteration, after 2 × 0.75 s of training.
+    assert data["A"]["time_to_skills"] == {"fraction": 0.9, "tag": CURVE_TAGS[0], "final": 1.5, "iteration": 1,
+                                           "env_steps": 120, "wall_s": 1.5}
     _images_open(out, ["curves.png"])
 
 

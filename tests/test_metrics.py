@@ -133,3 +133,35 @@ def test_goal_summary_over_every_world_and_goal():
     never = [_segment([np.nan] * 3, [np.nan] * 3, [-1] * 3) | {"time_to_reach": np.full(3, np.nan)}]
     s = metrics.goal_summary(never, np.zeros((3, 1), bool), np.zeros(3, bool))
     assert s["final_error_mean"] is None and s["time_to_reach_median"] is None and "heading_error_mean" not in s
+
+
+def _time_to_fraction_reference(curve, fraction, window):
+    measured = [i for i, v in enumerate(curve) if np.isfinite(v)]
+    means = {measured[k + window - 1]: np.mean([curve[j] for j in measured[k:k + window]])
+             for k in range(len(measured) - window + 1)}
+    final = means[measured[-1]]
+    if final <= 0:
+        return None
+    return {"index": min(i for i, m in means.items() if m >= fraction * final), "final": final}
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_time_to_fraction_matches_a_loop_on_noisy_rising_curves(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(30, 200))
+    curve = 3.0 * (1 - np.exp(-np.arange(n) / rng.uniform(5, 50))) + rng.normal(0, 0.2, n)
+    curve[rng.random(n) < 0.1] = np.nan  # iterations in which no episode ended
+    window = max(1, int(np.isfinite(curve).sum()) // 20)
+    got = metrics.time_to_fraction(curve, 0.9)
+    want = _time_to_fraction_reference(curve, 0.9, window)
+    assert got["index"] == want["index"] and got["final"] == pytest.approx(want["final"])
+    assert np.isfinite(curve[got["index"]])
+
+
+def test_time_to_fraction_is_not_fooled_by_one_early_spike_and_needs_a_positive_level():
+    curve = np.r_[0.0, 0.0, 5.0, np.zeros(37), np.linspace(0, 2, 20), np.full(40, 2.0)]
+    assert metrics.time_to_fraction(curve, 0.9, window=1)["index"] == 2  # unsmoothed, the spike counts
+    reached = metrics.time_to_fraction(curve, 0.9, window=5)
+    assert reached["final"] == pytest.approx(2.0) and reached["index"] == 60  # the ramp's trailing mean of 5
+    assert metrics.time_to_fraction(np.zeros(10)) is None
+    assert metrics.time_to_fraction(np.full(4, np.nan)) is None

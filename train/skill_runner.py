@@ -25,6 +25,7 @@ from train.episodes import EpisodeStats
 from train.signals import Stopped, StopSignals
 
 ITERATION_TAG = "Perf/steps_per_s"
+TIME_TAGS = ("Perf/collection_time", "Perf/learning_time")  # [s] of each iteration
 """A TensorBoard scalar that every iteration logs."""
 
 
@@ -261,8 +262,8 @@ class SkillRunner(OnPolicyRunner):
         writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, it)
         writer.add_scalar("Policy/mean_std", self.alg.get_policy().output_std.mean().item(), it)
         writer.add_scalar(ITERATION_TAG, sps, it)
-        writer.add_scalar("Perf/collection_time", collect_s, it)
-        writer.add_scalar("Perf/learning_time", learn_s, it)
+        for tag, seconds in zip(TIME_TAGS, (collect_s, learn_s)):
+            writer.add_scalar(tag, seconds, it)
         for key, value in episode_means.items():
             writer.add_scalar(key, value, it)
 

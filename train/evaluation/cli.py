@@ -129,6 +129,10 @@ def _curves(args: argparse.Namespace) -> None:
         mean, top = (v[np.isfinite(v)][-1] for v in (c[CURVE_TAGS[0]], c[CURVE_TAGS[1]]))
         print(f"{label}: {len(c['env_steps'])} iterations ({c['no_episode_end']} with no finished episode), "
               f"{c['env_steps'][-1]:.3g} env steps, last distance mean {mean:.2f} m, max {top:.2f} m")
+        t = c["time_to_skills"]
+        if t is not None:
+            print(f"{label}: {t['fraction']:.0%} of the final distance mean ({t['final']:.2f} m) at iteration "
+                  f"{t['iteration']}, {t['env_steps']:.3g} env steps, {t['wall_s'] / 60:.1f} min of training")
     print(f"→ {out}")
 
 

@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from csd import metrics
 from csd.config import TrainConfig, load
 from train.evaluation.coverage import DIRECTIONS, MAGNITUDES, evaluate_coverage
 from train.evaluation.goal import RING, RING_DISTANCE, evaluate_goal, ring_goals
 from train.evaluation.loading import open_run
 from train.evaluation.rollouts import write_json
 from train.evaluation.speed import TRAJECTORIES, evaluate_speed
-from train.runner import ITERATION_TAG
+from train.skill_runner import ITERATION_TAG, TIME_TAGS
 
 COMPARE_COLUMNS = ("speed_mean", "speed_std", "slow_fraction", "occupied_cells", "distance_mean", "distance_max",
                    "goal_success_rate", "goal_final_error", "goal_overshoots")
@@ -103,7 +104,7 @@ def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict
     events = sorted(run_dir.glob("events.out.tfevents.*"), key=lambda f: f.stat().st_mtime)
     if not events:
         raise FileNotFoundError(f"{run_dir}: no TensorBoard event file (events.out.tfevents.*)")
-    values: dict[str, dict[int, float]] = {tag: {} for tag in (*tags, ITERATION_TAG)}
+    values: dict[str, dict[int, float]] = {tag: {} for tag in (*tags, ITERATION_TAG, *TIME_TAGS)}
     for event in tqdm(events, desc=f"curves: {run_dir.name}", unit="file", dynamic_ncols=True):
         acc = EventAccumulator(str(event), size_guidance={"scalars": 0})
         acc.Reload()
@@ -117,11 +118,25 @@ def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict
                          f"travelled distances yet (episodes of {cfg.env.episode_length} steps, "
                          f"{cfg.ppo.num_steps_per_env} steps per iteration)")
     frames = cfg.env.num_envs * cfg.ppo.num_steps_per_env
-    curves = {"env_steps": (np.asarray(iterations) + 1) * frames, "method": cfg.objective.method,
+    curves = {"iterations": iterations, "env_steps": (np.asarray(iterations) + 1) * frames, "method": cfg.objective.method,
               "no_episode_end": sum(i not in values[tags[0]] for i in iterations)}
     for tag in tags:
         curves[tag] = np.asarray([values[tag].get(i, np.nan) for i in iterations])
+    # Training time without what runs between chunks of a resumed run (NaN from a log without the times).
+    seconds = sum(np.asarray([values[tag].get(i, np.nan) for i in iterations]) for tag in TIME_TAGS)
+    curves["wall_s"] = np.cumsum(seconds)
     return curves
+
+
+def time_to_skills(curves: dict, tag: str = CURVE_TAGS[0]) -> dict | None:
+    """The iteration, env steps and training seconds at which a run's ``tag`` curve first reaches
+    :data:`csd.metrics.SKILL_FRACTION` of its final level (:func:`csd.metrics.time_to_fraction`)."""
+    reached = metrics.time_to_fraction(curves[tag])
+    if reached is None:
+        return None
+    i = reached["index"]
+    return {"fraction": metrics.SKILL_FRACTION, "tag": tag, "final": reached["final"], "iteration": curves["iterations"][i],
+            "env_steps": int(curves["env_steps"][i]), "wall_s": float(curves["wall_s"][i])}
 
 
 def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path) -> dict:
@@ -131,6 +146,8 @@ def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path) ->
     labels = labels or [Path(r).resolve().name for r in run_dirs]
     _check_labels(labels, run_dirs, "runs", " (runs in folders of one name need --labels)")
     curves = {label: read_curves(run) for label, run in zip(labels, run_dirs)}
+    for c in curves.values():
+        c["time_to_skills"] = time_to_skills(c)
     write_json(out / "curves.json", curves)
     plots.distance_curves(out / "curves.png", curves, CURVE_TAGS)
     return curves
