@@ -22,8 +22,8 @@ class FastPolicyUpdate:
     def __init__(self, ppo: PPO, lr: torch.Tensor, graph: bool) -> None:
         self.ppo = ppo
         self.lr = lr
-        # Device sums over the update's mini-batches: (value, surrogate, entropy).
-        self.sums = torch.zeros(3, device=ppo.device)
+        # Device sums over the update's mini-batches: (value, surrogate, entropy, learning rate of the step).
+        self.sums = torch.zeros(4, device=ppo.device)
         # Column layout of the update's (B, F) data: (start, stop, per-sample shape) per field.
         self.layout: list[tuple[int, int, torch.Size]] = []
         self.minibatch = MiniBatchStep(self.step, ppo.optimizer.param_groups[0]["params"], [ppo.optimizer],
@@ -60,7 +60,7 @@ class FastPolicyUpdate:
 
     def queue(self) -> torch.Tensor:
         """rsl-rl's PPO epochs (feed-forward, Adam, one GPU) without host syncs; the mean (value, surrogate,
-        entropy) losses as a device tensor (3,). :meth:`finish` completes the update."""
+        entropy) losses and the mean learning rate of the steps as a device tensor (4,). :meth:`finish` completes the update."""
         ppo = self.ppo
         st = ppo.storage
         batch = st.num_envs * st.num_transitions_per_env
@@ -118,4 +118,4 @@ class FastPolicyUpdate:
         nn.utils.clip_grad_norm_(actor.parameters(), ppo.max_grad_norm)
         nn.utils.clip_grad_norm_(critic.parameters(), ppo.max_grad_norm)
         ppo.optimizer.step()
-        self.sums += torch.stack((value_loss, surrogate_loss, entropy_mean)).detach()
+        self.sums += torch.stack((value_loss, surrogate_loss, entropy_mean, self.lr)).detach()

@@ -56,6 +56,9 @@ from csd.objectives import LagrangeMultiplier, make_objective, skill_prior
 from csd.timing import StageTimer, untimed
 
 _GROUPS = ("policy", "critic", "state", "skill")
+MEAN_LR = "learning_rate_mean"
+"""Loss-dict key: the mean learning rate of an update's mini-batch steps (the adaptive schedule's last
+value alone says little: within one update it can climb from its floor and fall back)."""
 _T = TypeVar("_T")
 
 
@@ -252,9 +255,15 @@ class SkillPPO(PPO):
         return loss_dict
 
     def _update_stock(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:
-        with self.stage_timer("ppo_update"):
-            loss_dict = self._guard_policy_update(super().update)
+        lrs: list[float] = []
+        hook = self.optimizer.register_step_pre_hook(lambda opt, *_: lrs.append(opt.param_groups[0]["lr"]))
+        try:
+            with self.stage_timer("ppo_update"):
+                loss_dict = self._guard_policy_update(super().update)
+        finally:
+            hook.remove()
         self._check_policy_losses(loss_dict)
+        loss_dict[MEAN_LR] = sum(lrs) / len(lrs)
         with self.stage_timer("encoder_update"):
             loss_dict |= self.encoder_update.run(states, next_states, skills)
         return loss_dict
@@ -268,14 +277,15 @@ class SkillPPO(PPO):
         # The update's one host sync.
         values = torch.cat((policy, self.policy_update.lr.view(1), encoder, self.lagrange.value.view(1))).tolist()
         loss_dict = dict(zip(("value", "surrogate", "entropy"), values[:3]))
-        self.learning_rate = values[3]
+        self.learning_rate = values[4]
         self._check_policy_losses(loss_dict)
-        return loss_dict | self.encoder_update.logs(values[4:-1], values[-1])
+        loss_dict[MEAN_LR] = values[3]
+        return loss_dict | self.encoder_update.logs(values[5:-1], values[-1])
 
     def _queue_updates_fast(self, states: torch.Tensor, next_states: torch.Tensor,
                             skills: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Both updates queued without a host sync: the mean (value, surrogate, entropy) losses and the
-        encoder update's means, as device tensors."""
+        """Both updates queued without a host sync: the mean (value, surrogate, entropy) losses with the mean
+        learning rate, and the encoder update's means, as device tensors."""
         side = self._encoder_stream
         if side is not None:
             current = torch.cuda.current_stream(self.device)

@@ -22,6 +22,7 @@ from csd import config as C
 from csd.encoder import SkillEncoder
 from csd.fast_update import LR_MIN, WARMUP_STEPS, adaptive_learning_rate, mlp_forward
 from csd.objectives import skill_prior
+from csd.ppo import MEAN_LR
 from csd.pointmass import PointMassEnv
 from csd.skills import SkillSampler
 from train.runner import SkillRunner
@@ -163,6 +164,9 @@ def test_fast_update_matches_rsl_rl_and_the_stock_encoder_update(method, schedul
         assert any(not torch.equal(start[k], wa[k]) for k in wa if k.startswith(part)), part
     lrs = a[1]
     assert len(lrs) == ITERATIONS * 4 * 3
+    # Each update logs the mean learning rate of its 4 × 3 mini-batch steps (both paths: equal losses above).
+    for it, losses in enumerate(a[0]):
+        assert losses[MEAN_LR] == pytest.approx(sum(lrs[it * 12:(it + 1) * 12]) / 12, rel=1e-6)
     if schedule == "adaptive":
         assert len(set(lrs)) > 2
     if desired_kl < 1e-6:
