@@ -112,14 +112,14 @@ def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
 
 
 def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None = None,
-             episode_length: int | None = None) -> LoadedRun:
+             episode_length: int | None = None, loaded: dict | None = None) -> LoadedRun:
     """Build the env of a checkpoint's run (``num_envs`` worlds, episodes of ``episode_length`` steps; defaults:
-    the run's) and load the actor and φ into it. A checkpoint whose networks do not fit the env it describes is
-    refused with the mismatching fields named (``SkillRunner.load``)."""
+    the run's) and load the actor and φ into it (``loaded``: the checkpoint as already read). A checkpoint whose
+    networks do not fit the env it describes is refused with the mismatching fields named (``SkillRunner.load``)."""
     from train.runner import SkillRunner
 
     path = Path(checkpoint)
-    loaded = read_checkpoint(path)
+    loaded = read_checkpoint(path) if loaded is None else loaded
     cfg = run_config(loaded, path)
     device = resolve_device(device)
     n = int(num_envs if num_envs is not None else cfg.env.num_envs)
@@ -142,8 +142,8 @@ def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: i
     """:func:`load_run` with as many worlds as rollouts (capped by the run's ``num_envs``, or by
     :data:`CPU_MAX_WORLDS` on the CPU) unless ``num_envs`` is given."""
     device = resolve_device(device)
+    loaded = read_checkpoint(checkpoint)
     if num_envs is None:
-        loaded = read_checkpoint(checkpoint)
-        cap = int(loaded["config"]["env"]["num_envs"]) if device != "cpu" else CPU_MAX_WORLDS
+        cap = run_config(loaded, checkpoint).env.num_envs if device != "cpu" else CPU_MAX_WORLDS
         num_envs = max(1, min(count, cap))
-    return load_run(checkpoint, device, num_envs, steps)
+    return load_run(checkpoint, device, num_envs, steps, loaded=loaded)
