@@ -163,6 +163,9 @@ class SkillPPO(PPO):
         self.next_states = torch.zeros(storage.num_transitions_per_env, storage.num_envs, state_dim, device=device)
         # The rollout's (mean intrinsic reward, sum over its steps of the mean extrinsic reward), on the device.
         self._reward_sums = torch.zeros(2, device=device)
+        # The env's reward per rollout step (T, N, 1), kept apart from the time-out bootstrap rsl-rl adds to it.
+        self._extrinsic = (torch.zeros(storage.num_transitions_per_env, storage.num_envs, 1, device=device)
+                           if self.objective_config.positive_rewards else None)
         self.stage_timer: StageTimer = untimed
         self.tf32_updates = tf32_updates
         self.fast_update_fallback = self._fast_path_obstacles() if fast_update else ["not asked for"]
@@ -214,6 +217,8 @@ class SkillPPO(PPO):
             raise KeyError("the env's extras lack 'next_state' (s_{t+1} before any reset), which the encoder needs")
         self.next_states[self.storage.step].copy_(extras["next_state"].to(self.device))
         self._reward_sums[1] += rewards.mean()
+        if self._extrinsic is not None:
+            self._extrinsic[self.storage.step].copy_(rewards.view(-1, 1))
         super().process_env_step(obs, rewards, dones, extras)
 
     def compute_returns(self, obs) -> None:
@@ -224,7 +229,13 @@ class SkillPPO(PPO):
             skills = st.observations["skill"][:steps].flatten(0, 1)
             next_states = self.next_states[:steps].flatten(0, 1)
             intrinsic = self.objective.intrinsic_reward(self.objective.embed(self.encoder, states, next_states), skills)
-            st.rewards[:steps] += self.objective_config.intrinsic_weight * intrinsic.view(steps, -1, 1)
+            intrinsic = self.objective_config.intrinsic_weight * intrinsic.view(steps, -1, 1)
+            if self._extrinsic is None:
+                st.rewards[:steps] += intrinsic
+            else:
+                # legged_gym's only_positive_rewards on the step's reward; the time-out bootstrap stays as it is.
+                extrinsic = self._extrinsic[:steps]
+                st.rewards[:steps] += (extrinsic + intrinsic).clamp(min=0.0) - extrinsic
             self._reward_sums[0] = intrinsic.mean()
         super().compute_returns(obs)
 

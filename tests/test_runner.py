@@ -599,3 +599,41 @@ def test_fresh_runs_start_at_random_points_and_exact_resumes_do_not(tmp_path, mo
     train(dataclasses.replace(cfg, iterations=4), resume=str(tmp_path / "run" / "model_2.pt"), env=_env())
     train(dataclasses.replace(cfg, run_dir=str(tmp_path / "off"), random_episode_start=False), env=_env())
     assert calls == [True, False, False]
+
+
+@pytest.mark.parametrize("positive", [False, True])
+def test_the_ppo_reward_is_the_env_reward_plus_the_intrinsic_one_clipped_at_zero_when_asked(positive):
+    """Storage rewards after ``compute_returns``: r_ext + w·r_int (+ rsl-rl's time-out bootstrap γ·V), with
+    r_ext + w·r_int clipped at 0 from below under ``positive_rewards`` and the bootstrap left as it is."""
+    steps, worlds, episode = 8, 4, 5  # every world times out within the rollout
+    cfg = C.TrainConfig(
+        seed=0, skill=C.SkillConfig(skill_radius=5.0, encoder_hidden=(16,)),
+        objective=C.ObjectiveConfig(intrinsic_weight=0.7, positive_rewards=positive),
+        ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=steps, gamma=0.9),
+    )
+    env = PointMassEnv(worlds, episode_length=episode, action_penalty=2.0)  # penalties beyond the reward of ≤ 0.7
+    env.set_skill_sampler(SkillSampler(2, 5.0, 0, "cpu"))
+    runner = SkillRunner(env, cfg, None, "cpu")
+    alg = runner.alg
+    torch.manual_seed(1)
+    extrinsic, bootstrap = [], []
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(steps):
+            actions = alg.act(obs)
+            values = alg.transition.values.squeeze(-1).clone()
+            obs, rewards, dones, extras = env.step(actions)
+            extrinsic.append(rewards.clone())
+            bootstrap.append(0.9 * values * extras["time_outs"].float())
+            alg.process_env_step(obs, rewards, dones, extras)
+        alg.compute_returns(obs)
+    st = alg.storage
+    with torch.no_grad():
+        intrinsic = alg.objective.intrinsic_reward(
+            alg.objective.embed(alg.encoder, st.observations["state"].flatten(0, 1), alg.next_states.flatten(0, 1)),
+            st.observations["skill"].flatten(0, 1)).view(steps, worlds).numpy()
+    reward = np.stack(extrinsic) + 0.7 * intrinsic
+    assert (reward < 0).any() and (reward > 0).any() and np.stack(bootstrap).any()  # both sides of 0, and time-outs
+    if positive:
+        reward = np.maximum(reward, 0.0)
+    np.testing.assert_allclose(st.rewards.squeeze(-1).numpy(), reward + np.stack(bootstrap), rtol=1e-5, atol=1e-6)

@@ -239,6 +239,12 @@ class ObjectiveConfig:
     encoder_epochs: int = opt(15, "encoder epochs per rollout")
     encoder_mini_batches: int = opt(4, "encoder mini-batches per epoch")
     intrinsic_weight: float = opt(1.0, "weight of the intrinsic reward in the PPO reward")
+    positive_rewards: bool = opt(
+        False,
+        "clip each step's PPO reward (intrinsic + extrinsic) at 0 from below, as legged_gym's "
+        "only_positive_rewards (not in the paper's text): without it, penalties larger than the intrinsic "
+        "reward make ending an episode early by a fall pay",
+    )
     norm: Literal["l2", "mean"] = opt(
         "l2", "constraint norms: full Euclidean (the paper) or per-dimension means (public LSD/METRA code)"
     )
