@@ -57,15 +57,21 @@ class Model:
 _SUFFIXES = ("_inout", "_in", "_out")
 
 
-def _buffer_names(kernel) -> list[tuple[str, str]]:
+_NAMES: dict = {}  # kernel -> _buffer_names(kernel): read once, as the launchers run every step (PD: every substep)
+
+
+def _buffer_names(kernel) -> tuple[tuple[str, str], ...]:
     """(argument, field) of each buffer argument of ``kernel``, in order (every argument but ``m``)."""
+    if kernel in _NAMES:
+        return _NAMES[kernel]
     out = []
     for arg in kernel.adj.args[1:]:
         suffix = next((s for s in _SUFFIXES if arg.label.endswith(s)), None)
         if suffix is None:
             raise ValueError(f"kernel {kernel.key}: argument {arg.label!r} is not named <field>_in, _inout or _out")
         out.append((arg.label, arg.label[: -len(suffix)]))
-    return out
+    _NAMES[kernel] = tuple(out)
+    return _NAMES[kernel]
 
 
 def launch(kernel, dim: int | tuple[int, ...], m: Model, *sources) -> None:
