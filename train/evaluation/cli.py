@@ -106,7 +106,7 @@ def _goal(args: argparse.Namespace) -> None:
     if args.steps:
         steps_per_goal = max(1, args.steps // per_world)
     out = _out(args)
-    run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world)
+    run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world, loaded)
     with recording(args.record, run) as rec:
         r = gl.evaluate_goal(run, out, goals(run.env.heading_field is not None), steps_per_goal * run.dt, args.switch,
                              args.open_loop, args.reach_radius, args.heading_tolerance, rec)
@@ -141,9 +141,10 @@ def _export(args: argparse.Namespace) -> None:
     if missing:
         raise ValueError(f"csd eval export needs the package{'s' if len(missing) > 1 else ''} {' and '.join(missing)}: "
                          f"pip install {' '.join(missing)}")
-    require_latent_space(run_config(read_checkpoint(args.checkpoint), args.checkpoint), args.checkpoint)
+    loaded = read_checkpoint(args.checkpoint)
+    require_latent_space(run_config(loaded, args.checkpoint), args.checkpoint)
     out = _out(args, Path(args.checkpoint).resolve().parent / "export")
-    run = load_run(args.checkpoint, args.device, 1)
+    run = load_run(args.checkpoint, args.device, 1, loaded=loaded)
     info = export_run(run, out)
     worst = max(info["onnx_max_abs_error"].values())
     print(f"exported policy, encoder and goal policy to {out} (ONNX vs torch max |Δ| {worst:.2e})")

@@ -138,11 +138,12 @@ def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None 
     return LoadedRun(path, cfg, env, runner.alg.get_policy(), runner.alg.encoder, device, int(loaded.get("iter", 0)))
 
 
-def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: int, steps: int | None) -> LoadedRun:
+def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: int, steps: int | None,
+             loaded: dict | None = None) -> LoadedRun:
     """:func:`load_run` with as many worlds as rollouts (capped by the run's ``num_envs``, or by
-    :data:`CPU_MAX_WORLDS` on the CPU) unless ``num_envs`` is given."""
+    :data:`CPU_MAX_WORLDS` on the CPU) unless ``num_envs`` is given (``loaded``: the checkpoint as already read)."""
     device = resolve_device(device)
-    loaded = read_checkpoint(checkpoint)
+    loaded = read_checkpoint(checkpoint) if loaded is None else loaded
     if num_envs is None:
         cap = run_config(loaded, checkpoint).env.num_envs if device != "cpu" else CPU_MAX_WORLDS
         num_envs = max(1, min(count, cap))
