@@ -18,6 +18,7 @@ Nothing in the step reads device memory on the host.
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Callable
 from types import SimpleNamespace
 
@@ -99,6 +100,7 @@ class AnymalEnv(VecEnv):
                              device=dev)
         m.base_height_target = cfg.base_height_target
         m.joint_vel_limit = min(robot.joint(n).velocity for n in robot.joint_order)
+        m.joint_vel_excess_max = cfg.joint_vel_excess_max or math.inf
         m.air_time_target = cfg.air_time_target
         m.max_episode_length = self.max_episode_length
         m.terminate_on_base_contact = cfg.terminate_on_base_contact

@@ -22,7 +22,8 @@ class Model:
     dt: [s] policy step.
     contact_threshold: [N] a contact group touches the ground above this force.
     weights: (len(rewards.TERMS),) float32, ``rewards.weight_vector(...)``: magnitude × dt, 0 = term off.
-    base_height_target [m], joint_vel_limit [rad/s], air_time_target [s]: of the reward terms.
+    base_height_target [m], joint_vel_limit [rad/s], joint_vel_excess_max [rad/s] (cap on one joint's speed
+    above the limit; inf: none), air_time_target [s]: of the reward terms.
     max_episode_length: [policy steps] an episode times out when its length reaches this.
     terminate_on_base_contact: end the episode when the base touches the ground.
     seed: of the reset randomisation.
@@ -44,6 +45,7 @@ class Model:
     weights: wp.array(dtype=wp.float32)
     base_height_target: wp.float32
     joint_vel_limit: wp.float32
+    joint_vel_excess_max: wp.float32
     air_time_target: wp.float32
     max_episode_length: wp.int32
     terminate_on_base_contact: wp.bool

@@ -12,7 +12,8 @@ weights; read here as:
   steps a foot spent off the ground including the touchdown step. Departures from legged_gym: no
   contact filtering over two steps (MuJoCo contacts do not flicker like PhysX mesh contacts)
   and no gating by a command norm (there is no command; the skill drives the motion).
-* ``joint_vel_limits``: −Σ max(|q̇| − q̇_lim, 0).
+* ``joint_vel_limits``: −Σ min(max(|q̇| − q̇_lim, 0), cap), the cap ``joint_vel_excess_max`` (inf: none, the
+  paper's formula; legged_gym caps each joint at 1 rad/s so that one flailing joint cannot outweigh the rest).
 * ``joint_acc``: −‖(q̇ − q̇_prev)/dt‖².
 * ``action_rate``: −‖a_t − a_{t−1}‖².
 * ``energy``: −Σ|q̇ · τ|, with τ of the last PD substep.
@@ -125,7 +126,7 @@ def _compute_rewards(
     nominal_sq = float(0.0)
     for j in range(NUM_JOINTS):
         qd = joint_qd_in[w, m.qd_index[j]]
-        vel_excess += wp.max(wp.abs(qd) - m.joint_vel_limit, 0.0)
+        vel_excess += wp.min(wp.max(wp.abs(qd) - m.joint_vel_limit, 0.0), m.joint_vel_excess_max)
         acc = (qd - prev_joint_vel_inout[w, j]) / dt
         acc_sq += acc * acc
         da = actions_in[w, j] - prev_actions_inout[w, j]

@@ -22,7 +22,8 @@ MAGNITUDES = (30.0, 10.0, 10.0, 2.5e-7, 5e-2, 1e-3, 2.0, 10.0, 5.0)
 class Buffers:
     """Preallocated warp buffers of one reward call and its persistent state."""
 
-    def __init__(self, weights: list[float]) -> None:
+    def __init__(self, weights: list[float], vel_excess_max: float = np.inf) -> None:
+        self.vel_excess_max = vel_excess_max
         z = lambda *s: wp.zeros(s, dtype=wp.float32, device=DEVICE)  # noqa: E731
         self.weights = wp.array(np.array(weights, np.float32), device=DEVICE)
         self.feet_air_time = z(W, 4)
@@ -37,10 +38,11 @@ class Buffers:
         m = Model()
         m.q_index, m.qd_index, m.q_nom, m.weights = a(q_index), a(qd_index), a(q_nom), self.weights
         m.contact_threshold, m.dt, m.base_height_target = THRESHOLD, DT, HEIGHT_TARGET
-        m.joint_vel_limit, m.air_time_target = VEL_LIMIT, AIR_TARGET
+        m.joint_vel_limit, m.joint_vel_excess_max, m.air_time_target = VEL_LIMIT, self.vel_excess_max, AIR_TARGET
+        buffers = {k: v for k, v in vars(self).items() if k not in ("weights", "vel_excess_max")}
         d = SimpleNamespace(
             joint_q=a(s["joint_q"]), joint_qd=a(s["joint_qd"]), actions=a(s["actions"]), tau=a(s["tau"]),
-            projected_gravity=a(s["gravity"]), contact_force=a(s["contact"]), **{k: v for k, v in vars(self).items() if k != "weights"},
+            projected_gravity=a(s["gravity"]), contact_force=a(s["contact"]), **buffers,
         )
         compute_rewards(m, d)
 
@@ -57,7 +59,7 @@ def _random_state(rng: np.random.Generator) -> dict[str, np.ndarray]:
     }
 
 
-def _raw_reference(s, q_index, qd_index, q_nom, prev_actions, prev_joint_vel, air_time):
+def _raw_reference(s, q_index, qd_index, q_nom, prev_actions, prev_joint_vel, air_time, vel_excess_max=np.inf):
     """Signed, unweighted terms and the next air time, as in the module docstring."""
     qd = s["joint_qd"][:, qd_index].astype(np.float64)
     contact = s["contact"] > THRESHOLD
@@ -67,7 +69,7 @@ def _raw_reference(s, q_index, qd_index, q_nom, prev_actions, prev_joint_vel, ai
     raw = {
         "collisions": -contact[:, :13].sum(1).astype(np.float64),
         "feet_air_time": ((t - AIR_TARGET) * touchdown).sum(1),
-        "joint_vel_limits": -np.maximum(np.abs(qd) - VEL_LIMIT, 0).sum(1),
+        "joint_vel_limits": -np.minimum(np.maximum(np.abs(qd) - VEL_LIMIT, 0), vel_excess_max).sum(1),
         "joint_acc": -(((qd - prev_joint_vel) / DT) ** 2).sum(1),
         "action_rate": -((s["actions"] - prev_actions) ** 2).sum(1),
         "energy": -np.abs(qd * s["tau"]).sum(1),
@@ -86,11 +88,13 @@ def _maps(rng):
     )
 
 
-def test_every_term_and_bookkeeping_over_several_steps() -> None:
+@pytest.mark.parametrize("vel_excess_max", [np.inf, 1.0])
+def test_every_term_and_bookkeeping_over_several_steps(vel_excess_max: float) -> None:
     rng = np.random.default_rng(3)
     q_index, qd_index, q_nom = _maps(rng)
     weights = np.array(weight_vector(TERMS, MAGNITUDES, DT))
-    buf = Buffers(list(weights))
+    buf = Buffers(list(weights), vel_excess_max)
+    capped = 0
     prev_actions = np.zeros((W, 12))
     prev_joint_vel = np.zeros((W, 12))
     air = np.zeros((W, 4))
@@ -98,7 +102,8 @@ def test_every_term_and_bookkeeping_over_several_steps() -> None:
     touchdowns = 0
     for _ in range(6):
         s = _random_state(rng)
-        raw, air_next = _raw_reference(s, q_index, qd_index, q_nom, prev_actions, prev_joint_vel, air)
+        raw, air_next = _raw_reference(s, q_index, qd_index, q_nom, prev_actions, prev_joint_vel, air, vel_excess_max)
+        capped += int((np.abs(s["joint_qd"][:, qd_index]) - VEL_LIMIT > vel_excess_max).sum())
         touchdowns += int(((s["contact"][:, 13:17] > THRESHOLD) & (air > 0)).sum())
         buf.step(s, q_index, qd_index, q_nom)
         terms = raw * weights
@@ -111,6 +116,7 @@ def test_every_term_and_bookkeeping_over_several_steps() -> None:
         np.testing.assert_array_equal(buf.prev_joint_vel.numpy(), s["joint_qd"][:, qd_index])
         prev_actions, prev_joint_vel, air = s["actions"], s["joint_qd"][:, qd_index], air_next
     assert touchdowns > 0, "the random contacts must produce touchdowns"
+    assert capped > 0 or vel_excess_max == np.inf, "the random speeds must exceed the cap"
 
 
 def test_air_time_scripted_gait() -> None:

@@ -165,6 +165,9 @@ class EnvConfig:
     contact_threshold: float = opt(1.0, "a contact group touches the ground above this normal force [N]")
     base_height_target: float = opt(0.6, "base height the base_height term pulls towards [m]")
     air_time_target: float = opt(0.5, "feet air time that scores 0 in feet_air_time [s]")
+    joint_vel_excess_max: float = opt(
+        0.0, "cap on each joint's speed above its limit in joint_vel_limits [rad/s]; 0: no cap, as the paper's "
+        "formula (legged_gym caps at 1)")
     reward_terms: tuple[str, ...] = opt(
         TERMS,
         "extrinsic reward terms that are computed (see kernels/rewards.py)",
@@ -191,7 +194,8 @@ class EnvConfig:
         )
         _require(all(w >= 0 for w in self.reward_weights), c, "reward_weights", "weights are magnitudes (>= 0)")
         _require(self.spawn_height > 0, c, "spawn_height", f"must be > 0, got {self.spawn_height}")
-        for name in ("spawn_xy_range", "spawn_yaw_range", "joint_noise", "contact_threshold", "air_time_target"):
+        for name in ("spawn_xy_range", "spawn_yaw_range", "joint_noise", "contact_threshold", "air_time_target",
+                     "joint_vel_excess_max"):
             _require(getattr(self, name) >= 0, c, name, f"must be >= 0, got {getattr(self, name)}")
 
 
