@@ -188,6 +188,21 @@ def test_compare_gives_the_numbers_of_the_single_commands(checkpoint, tmp_path):
 # Bad input
 
 
+def test_goal_defaults_to_the_shipped_policy(checkpoint, tmp_path, capsys, monkeypatch):
+    """Without --checkpoint, goal tracking reads the shipped inference checkpoint and writes to ./eval-goal;
+    an install without one says what to pass."""
+    from train.evaluation import loading
+    from train.evaluation.export import inference_checkpoint
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(loading, "SHIPPED_POLICY", tmp_path / "absent.pt")
+    assert main(["eval", "goal", "--device", "cpu"]) == 2
+    assert "no shipped policy" in capsys.readouterr().err
+    monkeypatch.setattr(loading, "SHIPPED_POLICY", inference_checkpoint(checkpoint, tmp_path / "shipped.pt"))
+    assert main(["eval", "goal", "--device", "cpu", "--ring", "2", "--steps", "4"]) == 0
+    assert json.loads((tmp_path / "eval-goal" / "goal.json").read_text())["checkpoint"] == str(tmp_path / "shipped.pt")
+
+
 def test_missing_checkpoint(tmp_path, capsys):
     assert main(["eval", "speed", "--checkpoint", str(tmp_path / "nope.pt"), "--device", "cpu"]) == 2
     assert "checkpoint not found" in capsys.readouterr().err

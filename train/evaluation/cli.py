@@ -21,7 +21,8 @@ from train.evaluation import goal as gl
 from train.evaluation import speed as sp
 from train.evaluation.compare import CURVE_TAGS, compare, training_curves
 from train.evaluation.export import export_run
-from train.evaluation.loading import CPU_MAX_WORLDS, load_run, open_run, require_latent_space, resolve_device
+from train.evaluation.loading import (CPU_MAX_WORLDS, load_run, open_run, require_latent_space, resolve_device,
+                                     shipped_policy)
 from train.evaluation.rollouts import recording
 
 RECORD_SUFFIXES = (".usd", ".usda", ".usdc")
@@ -90,6 +91,9 @@ def _coverage(args: argparse.Namespace) -> None:
 
 
 def _goal(args: argparse.Namespace) -> None:
+    if args.checkpoint is None:
+        args.checkpoint = shipped_policy()
+        args.out = args.out or "eval-goal"
     loaded = read_checkpoint(args.checkpoint)
     cfg = run_config(loaded, args.checkpoint)
     require_latent_space(cfg, args.checkpoint)
@@ -156,9 +160,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev_sub = ev.add_subparsers(dest="eval_command", required=True)
     trajectories = f"(default: {sp.TRAJECTORIES['cuda']}; {sp.TRAJECTORIES['cpu']} on the CPU)"
 
-    def common(p: argparse.ArgumentParser, checkpoint: bool = True) -> None:
+    def common(p: argparse.ArgumentParser, checkpoint: bool = True, shipped: bool = False) -> None:
         if checkpoint:
-            p.add_argument("--checkpoint", required=True, help="checkpoint file (model_<k>.pt of a run)")
+            p.add_argument("--checkpoint", required=not shipped,
+                           help="checkpoint file (model_<k>.pt of a run, or an exported inference.pt)"
+                                + ("; default: the shipped Ours 2-D ANYmal-C policy, with --out eval-goal" if shipped else ""))
         p.add_argument("--device", default="auto", help="cuda:N, cpu, or auto (default: auto)")
         p.add_argument("--out", default=None, help="output folder (default: <run>/eval)")
         p.add_argument("--num-envs", type=int, default=None,
@@ -188,7 +194,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_coverage)
 
     p = ev_sub.add_parser("goal", help="zero-shot goal tracking with z_des = φ(s_des) − φ(s_t)")
-    common(p)
+    common(p, shipped=True)
     record(p)
     p.add_argument("--goals", default=None, help="CSV file with header x,y or x,y,yaw (default: a ring of goals)")
     p.add_argument("--sequence", action="store_true", help="the file's goals are one sequence for one world")

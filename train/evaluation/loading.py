@@ -13,6 +13,7 @@ from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from torch import nn
 
+import csd
 from csd.checks import check_device
 from csd.config import TrainConfig
 from csd.envs import build_env
@@ -23,6 +24,17 @@ from train.evaluation.rollouts import SkillWriter
 
 CPU_MAX_WORLDS = 64
 """Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
+
+SHIPPED_POLICY = Path(csd.__file__).resolve().parent / "policies" / "anymal_c_ours_2d.pt"
+"""The inference-only checkpoint of Ours 2-D on the ANYmal-C that ships with csd (``csd eval goal``'s default)."""
+
+
+def shipped_policy() -> Path:
+    """:data:`SHIPPED_POLICY`, or a ValueError that says what to pass instead when this install lacks it."""
+    if not SHIPPED_POLICY.is_file():
+        raise ValueError(f"no --checkpoint given, and this install has no shipped policy ({SHIPPED_POLICY}); "
+                         "pass --checkpoint with a run's model_<k>.pt or an exported inference.pt")
+    return SHIPPED_POLICY
 
 
 @dataclass
