@@ -44,6 +44,29 @@ def test_flags_are_kebab_case_leaf_names_and_override():
     assert cfg.ppo.critic_hidden == C.PPOConfig().critic_hidden
 
 
+def test_command_line_gives_the_config_back():
+    cfg = C.TrainConfig(
+        iterations=42, max_minutes=2.5, run_dir="runs/a b",
+        env=C.EnvConfig(num_envs=64, terminate_on_base_contact=False, joint_vel_excess_max=1.0,
+                        reward_terms=("energy", "collisions"), reward_weights=(0.5, 3.0),
+                        control=C.ControlConfig(kp=90.0)),
+        skill=C.SkillConfig(skill_dim=3, encoder_input="xy"),
+        objective=C.ObjectiveConfig(method="metra", positive_rewards=True),
+        ppo=C.PPOConfig(actor_hidden=(64, 32), entropy_coef=0.01),
+    )
+    flags = C.command_line(cfg)
+    assert "--no-terminate-on-base-contact" in flags and "--positive-rewards" in flags
+    assert flags[flags.index("--actor-hidden") + 1:flags.index("--actor-hidden") + 3] == ["64", "32"]
+    assert _parse(flags) == cfg
+    assert C.command_line(C.TrainConfig()) == []
+    lsd = C.TrainConfig(objective=C.ObjectiveConfig(method="lsd"), iterations=42)
+    relative = C.command_line(cfg, base=lsd)
+    assert "--iterations" not in relative and "--method" in relative
+    assert C.from_args(C.TrainConfig, build_parser().parse_args(["train", *relative]), lsd) == cfg
+    with pytest.raises(ValueError, match="env.reward_terms is empty"):
+        C.command_line(C.TrainConfig(env=C.EnvConfig(reward_terms=(), reward_weights=())))
+
+
 def test_config_file_is_a_base_that_flags_override(tmp_path):
     path = tmp_path / "config.json"
     data = C.to_dict(C.TrainConfig(env=C.EnvConfig(num_envs=32), iterations=5))

@@ -348,9 +348,12 @@ def test_curves_read_resumed_logs_against_env_steps(tmp_path):
     np.testing.assert_allclose(c["wall_s"], 0.75 * np.arange(1, 10))  # the iterations logged twice count once
 
 
-def test_curves_command(tmp_path):
+def test_curves_command(tmp_path, capsys):
     for name in ("a", "b"):
         _logged_run(tmp_path / name, [{0: (1.0, 2.0), 1: (1.5, 3.0)}])
+    start, chunk = {"revision": "a" * 40, "dirty": False}, {"revision": "b" * 40, "dirty": True}
+    (tmp_path / "a" / "git.json").write_text(json.dumps(start))
+    (tmp_path / "a" / "resumes.json").write_text(json.dumps([{"from_iteration": 1, "git": chunk}]))
     out = tmp_path / "curves"
     assert main(["eval", "curves", "--runs", str(tmp_path / "a"), str(tmp_path / "b"), "--labels", "A", "B",
                  "--out", str(out)]) == 0
@@ -360,6 +363,16 @@ def test_curves_command(tmp_path):
     # 90 % of the final 1.5 m is first reached at the second iteration, after 2 × 0.75 s of training.
     assert data["A"]["time_to_skills"] == {"fraction": 0.9, "tag": CURVE_TAGS[0], "final": 1.5, "iteration": 1,
                                            "env_steps": 120, "wall_s": 1.5}
+    # Each run's provenance: the flags of its config that differ from the defaults, its revisions, its speed.
+    run = data["B"]["run"]
+    assert run["command"] == "csd train --num-envs 12 --num-steps-per-env 5"
+    assert run["revisions"] == [{"revision": "unknown", "dirty": None}]  # the log has no git.json
+    assert run["iterations"] == 2 and run["env_steps"] == 120 and run["training_minutes"] == pytest.approx(1.5 / 60)
+    assert run["env_steps_per_s"] == pytest.approx(80.0)
+    assert data["A"]["run"]["revisions"] == [start, chunk]
+    printed = capsys.readouterr().out
+    assert "csd train --num-envs 12 --num-steps-per-env 5 at unknown: 2 iterations" in printed
+    assert "at aaaaaaa, bbbbbbb (dirty): 2 iterations" in printed
     _images_open(out, ["curves.png"])
 
 

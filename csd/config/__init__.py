@@ -5,13 +5,13 @@ dictionaries and files (:mod:`csd.config.serial`) and the command line generated
 A config file's errors name the file; every other error names the offending field.
 """
 
-from csd.config.flags import add_arguments, flag, from_args, given_fields, report_cpu_defaults
+from csd.config.flags import add_arguments, command_line, flag, from_args, given_fields, report_cpu_defaults
 from csd.config.schema import (METHODS, ControlConfig, EnvConfig, ObjectiveConfig, PPOConfig, SceneConfig, SkillConfig,
                                TrainConfig)
 from csd.config.serial import RETIRED, differences, from_dict, load, to_dict
 
 __all__ = [
     "METHODS", "RETIRED", "ControlConfig", "EnvConfig", "ObjectiveConfig", "PPOConfig", "SceneConfig", "SkillConfig",
-    "TrainConfig", "add_arguments", "differences", "flag", "from_args", "from_dict", "given_fields", "load",
+    "TrainConfig", "add_arguments", "command_line", "differences", "flag", "from_args", "from_dict", "given_fields", "load",
     "report_cpu_defaults", "to_dict",
 ]

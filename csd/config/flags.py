@@ -14,11 +14,29 @@ import types
 import typing
 from typing import Any, Literal, get_args, get_origin
 
-from csd.config.serial import from_dict, leaves, to_dict
+from csd.config.serial import differences, from_dict, leaves, to_dict
 
 
 def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
+
+
+def command_line(cfg: Any, base: Any | None = None) -> list[str]:
+    """The flags that turn ``base`` (default: the defaults of ``cfg``'s class) into ``cfg``, one per leaf field that
+    differs, in declaration order: parsed by :func:`add_arguments`' flags and applied by :func:`from_args` on
+    ``base``, they give ``cfg`` back. A ValueError names a field whose value no flag can give (an empty tuple)."""
+    out: list[str] = []
+    for path, _, value in differences(type(cfg)() if base is None else base, cfg):
+        name = flag(path.split(".")[-1])
+        if isinstance(value, bool):
+            out.append(name if value else "--no-" + name[2:])
+        elif isinstance(value, (list, tuple)):
+            if not value:
+                raise ValueError(f"{path} is empty, which {name} cannot say (it takes one value or more)")
+            out += [name, *map(str, value)]
+        else:
+            out += [name, str(value)]
+    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:

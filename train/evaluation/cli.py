@@ -133,6 +133,11 @@ def _curves(args: argparse.Namespace) -> None:
         mean, top = (v[np.isfinite(v)][-1] for v in (c[CURVE_TAGS[0]], c[CURVE_TAGS[1]]))
         print(f"{label}: {len(c['env_steps'])} iterations ({c['no_episode_end']} with no finished episode), "
               f"{c['env_steps'][-1]:.3g} env steps, last distance mean {mean:.2f} m, max {top:.2f} m")
+        r = c["run"]
+        revisions = ", ".join(g["revision"][:7] + (" (dirty)" if g["dirty"] else "") for g in r["revisions"])
+        timing = "" if r["training_minutes"] is None else \
+            f" in {r['training_minutes']:.1f} min of training, {r['env_steps_per_s']:,.0f} env-steps/s"
+        print(f"{label}: {r['command']} at {revisions}: {r['iterations']} iterations{timing}")
         t = c["time_to_skills"]
         if t is not None:
             print(f"{label}: {t['fraction']:.0%} of the final distance mean ({t['final']:.2f} m) at iteration "

@@ -3,14 +3,16 @@ curves`` (the travelled distance over training, from the runs' TensorBoard logs)
 
 from __future__ import annotations
 
+import json
 import math
+import shlex
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from csd import metrics
-from csd.config import TrainConfig, load
+from csd.config import TrainConfig, command_line, load
 from train.evaluation.coverage import DIRECTIONS, MAGNITUDES, evaluate_coverage
 from train.evaluation.goal import RING, RING_DISTANCE, evaluate_goal, ring_goals
 from train.evaluation.loading import open_run
@@ -139,15 +141,39 @@ def time_to_skills(curves: dict, tag: str = CURVE_TAGS[0]) -> dict | None:
             "env_steps": int(curves["env_steps"][i]), "wall_s": float(curves["wall_s"][i])}
 
 
+def provenance(run_dir: str | Path, curves: dict) -> dict:
+    """Where a run's numbers come from: the revision of its start and of every resumed chunk (``git.json``,
+    ``resumes.json``), a ``csd train`` command with the flags of its ``config.json`` that differ from the
+    defaults, and how long and how fast it trained (``curves`` of :func:`read_curves`)."""
+    run_dir = Path(run_dir)
+    cfg = load(TrainConfig, run_dir / "config.json")
+    start = run_dir / "git.json"
+    revisions = [json.loads(start.read_text()) if start.is_file() else {"revision": "unknown", "dirty": None}]
+    resumes = run_dir / "resumes.json"
+    if resumes.is_file():
+        revisions += [r["git"] for r in json.loads(resumes.read_text())]
+    try:
+        command = shlex.join(["csd", "train", *command_line(cfg)])
+    except ValueError:
+        command = shlex.join(["csd", "train", "--config", str(run_dir / "config.json")])
+    steps, seconds = int(curves["env_steps"][-1]), float(curves["wall_s"][-1])
+    timed = math.isfinite(seconds) and seconds > 0
+    return {"revisions": revisions, "command": command, "iterations": int(curves["iterations"][-1]) + 1,
+            "env_steps": steps, "training_minutes": seconds / 60 if timed else None,
+            "env_steps_per_s": steps / seconds if timed else None}
+
+
 def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path) -> dict:
-    """Travelled-distance curves of several runs → ``curves.json``, ``curves.png``."""
+    """Travelled-distance curves of several runs, with each run's :func:`provenance` → ``curves.json``,
+    ``curves.png``."""
     from tools import plots
 
     labels = labels or [Path(r).resolve().name for r in run_dirs]
     _check_labels(labels, run_dirs, "runs", " (runs in folders of one name need --labels)")
     curves = {label: read_curves(run) for label, run in zip(labels, run_dirs)}
-    for c in curves.values():
+    for run, c in zip(run_dirs, curves.values()):
         c["time_to_skills"] = time_to_skills(c)
+        c["run"] = provenance(run, c)
     write_json(out / "curves.json", curves)
     plots.distance_curves(out / "curves.png", curves, CURVE_TAGS)
     return curves
