@@ -376,6 +376,13 @@ def test_curves_command(tmp_path, capsys):
     _images_open(out, ["curves.png"])
 
 
+def test_curves_name_a_broken_run_record(tmp_path, capsys):
+    _logged_run(tmp_path / "run", [{0: (1.0, 2.0)}])
+    (tmp_path / "run" / "resumes.json").write_text("[{")
+    assert main(["eval", "curves", "--runs", str(tmp_path / "run"), "--out", str(tmp_path / "out")]) == 2
+    assert "resumes.json cannot be read as JSON" in capsys.readouterr().err
+
+
 def test_curves_of_a_folder_without_a_log(tmp_path, capsys):
     _logged_run(tmp_path / "run", [])
     assert main(["eval", "curves", "--runs", str(tmp_path / "run")]) == 2

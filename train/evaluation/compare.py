@@ -141,17 +141,24 @@ def time_to_skills(curves: dict, tag: str = CURVE_TAGS[0]) -> dict | None:
             "env_steps": int(curves["env_steps"][i]), "wall_s": float(curves["wall_s"][i])}
 
 
+def _run_record(path: Path, default):
+    """A run directory's JSON record ``path``, ``default`` where it is absent; one that cannot be read is named."""
+    if not path.is_file():
+        return default
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path} cannot be read as JSON: {e}") from e
+
+
 def provenance(run_dir: str | Path, curves: dict) -> dict:
     """Where a run's numbers come from: the revision of its start and of every resumed chunk (``git.json``,
     ``resumes.json``), a ``csd train`` command with the flags of its ``config.json`` that differ from the
     defaults, and how long and how fast it trained (``curves`` of :func:`read_curves`)."""
     run_dir = Path(run_dir)
     cfg = load(TrainConfig, run_dir / "config.json")
-    start = run_dir / "git.json"
-    revisions = [json.loads(start.read_text()) if start.is_file() else {"revision": "unknown", "dirty": None}]
-    resumes = run_dir / "resumes.json"
-    if resumes.is_file():
-        revisions += [r["git"] for r in json.loads(resumes.read_text())]
+    revisions = [_run_record(run_dir / "git.json", {"revision": "unknown", "dirty": None})]
+    revisions += [r.get("git", {"revision": "unknown", "dirty": None}) for r in _run_record(run_dir / "resumes.json", [])]
     try:
         command = shlex.join(["csd", "train", *command_line(cfg)])
     except ValueError:
