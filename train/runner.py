@@ -33,8 +33,8 @@ from csd.skills import SkillSampler
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import ITERATION_TAG, SkillRunner
 
-__all__ = ["ITERATION_TAG", "QUICK_CPU", "RESUMABLE", "SkillRunner", "git_revision", "resumed_config", "train",
-           "variant_env"]
+__all__ = ["ITERATION_TAG", "QUICK_CPU", "RESUMABLE", "UNKNOWN_REVISION", "SkillRunner", "git_revision", "read_record",
+           "resumed_config", "train", "variant_env"]
 
 QUICK_CPU = {"env.num_envs": 16, "iterations": 10}
 """The quick CPU run of ``--device auto`` without CUDA: these fields, where they were not given."""
@@ -69,13 +69,17 @@ def variant_env(env: EnvConfig, variant: str) -> EnvConfig:
     raise ValueError(f"TrainConfig.variant: unknown variant {variant!r}")
 
 
+UNKNOWN_REVISION = {"revision": "unknown", "dirty": None}
+"""What :func:`git_revision` says outside a git checkout."""
+
+
 def git_revision(repo: Path = _REPO) -> dict:
-    """``{"revision": HEAD or "unknown", "dirty": bool | None}`` of the source tree (read-only git calls)."""
+    """``{"revision": HEAD, "dirty": bool}`` of the source tree, else :data:`UNKNOWN_REVISION` (read-only git calls)."""
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True)
         status = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True, check=True)
     except (OSError, subprocess.CalledProcessError):
-        return {"revision": "unknown", "dirty": None}
+        return dict(UNKNOWN_REVISION)
     return {"revision": head.stdout.strip(), "dirty": bool(status.stdout.strip())}
 
 
@@ -125,10 +129,21 @@ def _write(path: Path, text: str, keep: bool) -> None:
         path.write_text(text)
 
 
+def read_record(path: Path, default):
+    """A run directory's JSON record ``path`` (``git.json``, ``resumes.json``), ``default`` where it is absent;
+    one that cannot be read is refused by name."""
+    if not path.is_file():
+        return default
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path} cannot be read as JSON: {e}") from e
+
+
 def _record_resume(run_dir: Path, record: dict) -> None:
     """Append ``record`` to the run's ``resumes.json`` (a list, rewritten whole: a crash keeps the old one)."""
     path = run_dir / "resumes.json"
-    records = json.loads(path.read_text()) if path.is_file() else []
+    records = read_record(path, [])
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps([*records, record], indent=2) + "\n")
     os.replace(tmp, path)

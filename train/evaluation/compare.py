@@ -3,7 +3,6 @@ curves`` (the travelled distance over training, from the runs' TensorBoard logs)
 
 from __future__ import annotations
 
-import json
 import math
 import shlex
 from pathlib import Path
@@ -17,6 +16,7 @@ from train.evaluation.coverage import DIRECTIONS, MAGNITUDES, evaluate_coverage
 from train.evaluation.goal import RING, RING_DISTANCE, evaluate_goal, ring_goals
 from train.evaluation.loading import open_run
 from train.evaluation.rollouts import write_json
+from train.runner import UNKNOWN_REVISION, read_record
 from train.evaluation.speed import TRAJECTORIES, evaluate_speed
 from train.skill_runner import ITERATION_TAG, TIME_TAGS
 
@@ -141,24 +141,14 @@ def time_to_skills(curves: dict, tag: str = CURVE_TAGS[0]) -> dict | None:
             "env_steps": int(curves["env_steps"][i]), "wall_s": float(curves["wall_s"][i])}
 
 
-def _run_record(path: Path, default):
-    """A run directory's JSON record ``path``, ``default`` where it is absent; one that cannot be read is named."""
-    if not path.is_file():
-        return default
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path} cannot be read as JSON: {e}") from e
-
-
 def provenance(run_dir: str | Path, curves: dict) -> dict:
     """Where a run's numbers come from: the revision of its start and of every resumed chunk (``git.json``,
     ``resumes.json``), a ``csd train`` command with the flags of its ``config.json`` that differ from the
     defaults, and how long and how fast it trained (``curves`` of :func:`read_curves`)."""
     run_dir = Path(run_dir)
     cfg = load(TrainConfig, run_dir / "config.json")
-    revisions = [_run_record(run_dir / "git.json", {"revision": "unknown", "dirty": None})]
-    revisions += [r.get("git", {"revision": "unknown", "dirty": None}) for r in _run_record(run_dir / "resumes.json", [])]
+    revisions = [read_record(run_dir / "git.json", UNKNOWN_REVISION)]
+    revisions += [r.get("git", UNKNOWN_REVISION) for r in read_record(run_dir / "resumes.json", [])]
     try:
         command = shlex.join(["csd", "train", *command_line(cfg)])
     except ValueError:
