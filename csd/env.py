@@ -93,7 +93,10 @@ class AnymalEnv(VecEnv):
         m.q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
         m.base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
         m.origin_xy = zeros((W, 2))
-        m.action_scale, m.kp, m.kd, m.effort_limit = c.action_scale, c.kp, c.kd, c.effort_limit
+        m.action_scale, m.kp, m.kd = c.action_scale, c.kp, c.kd
+        drive = robot.actuator
+        m.saturation_effort, m.effort_limit = drive.saturation_effort, drive.effort_limit
+        m.motor_velocity_limit = drive.velocity_limit if c.actuator == "dc" else math.inf
         m.dt = self.dt
         m.contact_threshold = cfg.contact_threshold
         m.weights = wp.array(rewards.weight_vector(cfg.reward_terms, cfg.reward_weights, self.dt), dtype=wp.float32,

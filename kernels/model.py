@@ -18,7 +18,9 @@ class Model:
     q_nom: (12,) float32 [rad], nominal joint angles, canonical order.
     base_com: [m] base COM in the base body frame.
     origin_xy: (world_count, 2) float32 [m], each world's origin in the world frame.
-    action_scale [rad per unit action], kp [N·m/rad], kd [N·m·s/rad], effort_limit [N·m]: the PD loop.
+    action_scale [rad per unit action], kp [N·m/rad], kd [N·m·s/rad]: the PD loop; saturation_effort [N·m],
+    effort_limit [N·m], motor_velocity_limit [rad/s] (inf: an ideal drive, clipped at ±effort_limit only):
+    the drive's torque–speed curve.
     dt: [s] policy step.
     contact_threshold: [N] a contact group touches the ground above this force.
     weights: (len(rewards.TERMS),) float32, ``rewards.weight_vector(...)``: magnitude × dt, 0 = term off.
@@ -39,7 +41,9 @@ class Model:
     action_scale: wp.float32
     kp: wp.float32
     kd: wp.float32
+    saturation_effort: wp.float32
     effort_limit: wp.float32
+    motor_velocity_limit: wp.float32
     dt: wp.float32
     contact_threshold: wp.float32
     weights: wp.array(dtype=wp.float32)

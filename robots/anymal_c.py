@@ -55,8 +55,24 @@ class Body:
 
 
 @dataclass(frozen=True)
+class Actuator:
+    """A joint drive as a DC motor's torque–speed curve (Isaac Lab's ``DCMotorCfg``): the torque it can
+    give falls linearly from ``saturation_effort`` at rest to 0 at ``velocity_limit``, clipped to
+    ±``effort_limit``; past the velocity limit it can only brake. Torques [N·m], speed [rad/s]."""
+
+    name: str
+    saturation_effort: float
+    effort_limit: float
+    velocity_limit: float
+
+
+ANYDRIVE_3 = Actuator("ANYdrive 3", saturation_effort=120.0, effort_limit=80.0, velocity_limit=7.5)
+"""Isaac Lab's ANYdrive 3 (``ANYDRIVE_3_SIMPLE_ACTUATOR_CFG``, the same limits as its LSTM actuator net's)."""
+
+
+@dataclass(frozen=True)
 class Joint:
-    """A revolute joint about +X of its frame; limits [rad], effort [N·m], velocity [rad/s]."""
+    """A revolute joint about +X of its frame; limits [rad], effort [N·m], velocity [rad/s] (its drive's)."""
 
     name: str
     parent: str
@@ -67,13 +83,14 @@ class Joint:
     axis_sign: int
     lower: float
     upper: float
-    effort: float = 80.0
-    velocity: float = 7.5
+    effort: float = ANYDRIVE_3.effort_limit
+    velocity: float = ANYDRIVE_3.velocity_limit
 
 
 @dataclass(frozen=True)
 class Robot:
-    """A legged robot: bodies (base first), joints, the canonical joint order and the nominal stance."""
+    """A legged robot: bodies (base first), joints, the canonical joint order, the nominal stance and the
+    drive of every joint."""
 
     name: str
     bodies: tuple[Body, ...]
@@ -82,6 +99,7 @@ class Robot:
     joint_order: tuple[str, ...]
     nominal_q: tuple[float, ...]
     ground_friction: float
+    actuator: Actuator
 
     @property
     def base(self) -> Body:
@@ -324,4 +342,5 @@ ANYMAL_C = Robot(
     nominal_q=(0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 0.8),
     # Isaac Lab's (Orbit's) default ground material, the paper's simulator.
     ground_friction=1.0,
+    actuator=ANYDRIVE_3,
 )

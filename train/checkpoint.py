@@ -64,10 +64,11 @@ def read_checkpoint(path: str | Path, resumable: bool = False, map_location: str
 
 
 def run_config(loaded: dict, path: str | Path) -> TrainConfig:
-    """The run config stored in a checkpoint (fields it predates take their defaults). A point-mass checkpoint
-    from before the ``env`` record stored its world count and episode length only in the env's settings."""
+    """The run config stored in a checkpoint (fields it predates take what that version ran with: their
+    ``csd.config.LEGACY`` value, else their default). A point-mass checkpoint from before the ``env`` record
+    stored its world count and episode length only in the env's settings."""
     try:
-        cfg = from_dict(TrainConfig, loaded["config"], where=f"{path}:config")
+        cfg = from_dict(TrainConfig, loaded["config"], where=f"{path}:config", legacy=True)
     except (TypeError, ValueError) as e:
         raise ValueError(f"checkpoint {path} has a run config this version cannot read: {e}") from e
     legacy = loaded.get("env_cfg")

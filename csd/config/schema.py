@@ -116,14 +116,20 @@ class SceneConfig:
 
 @dataclass(frozen=True)
 class ControlConfig:
-    """50 Hz joint-position actions tracked by a 400 Hz PD loop.
+    """50 Hz joint-position actions tracked by a 400 Hz PD loop through the robot's drives.
 
-    Default gains kp = 150 N·m/rad, kd = 5 N·m·s/rad (those of Newton's ANYmal-C walking example).
-    Why: at the nominal stance the knees carry about 18 N·m, so kp = 80 (legged_gym's value, meant
-    for an actuator network) lets them sag 0.23 rad and the base drop to 0.49 m, while kp = 150
-    holds them within 0.12 rad at 0.51 m; the ±0.5 rad action range then spans ±75 N·m, inside the
-    80 N·m drive limit. With the knee's inertia plus armature (≈ 0.07 kg·m²) the loop has
-    ωn ≈ 46 rad/s and damping ratio ≈ 0.77, and ωn·dt ≈ 0.12 ≪ 2 keeps the explicit 400 Hz PD stable.
+    ``actuator`` "dc" (default) clips each PD torque to the drive's DC-motor torque–speed curve, as the
+    paper's framework (Isaac Lab's ``DCMotor``; its ANYdrive 3 LSTM net clips to the same curve) does;
+    the numbers are the robot's (``robots/anymal_c.py``). A drive can then push a joint only a little
+    past its velocity limit. "ideal" is a flat ±effort_limit clip at any speed, what csd did before.
+
+    Gains kp = 150 N·m/rad, kd = 5 N·m·s/rad (Newton's ANYmal-C walking example), not the framework
+    DC actuator's kp = 40: at the nominal stance the knees carry about 18 N·m, which kp = 40 meets only
+    by sagging about 0.45 rad, far from the stance the reward's nominal-pose and base-height terms ask
+    for (the measured comparison is in docs/TRAINING.md). The framework trains the ANYmal-C with its
+    LSTM actuator net, which holds the stance; kp = 150 is the stiff PD that does the same here. With
+    the knee's inertia plus armature the loop has a natural frequency of about 46 rad/s, so ωn·dt ≪ 2
+    keeps the explicit 400 Hz PD stable.
     """
 
     action_scale: float = opt(0.5, "joint-position offset [rad] per unit action")
@@ -131,7 +137,9 @@ class ControlConfig:
     sim_dt: float = opt(0.0025, "physics substep [s] (400 Hz)")
     kp: float = opt(150.0, "PD stiffness [N·m/rad]")
     kd: float = opt(5.0, "PD damping [N·m·s/rad]")
-    effort_limit: float = opt(80.0, "joint torque clip [N·m] (ANYdrive peak)")
+    actuator: Literal["dc", "ideal"] = opt(
+        "dc", "joint drive: the robot's DC-motor torque–speed limit (Isaac Lab's DCMotor), or an ideal "
+              "±effort-limit clip at any speed")
     armature: float = opt(0.06, "joint armature [kg·m²] (reflected rotor inertia)")
 
     def __post_init__(self) -> None:
@@ -141,7 +149,6 @@ class ControlConfig:
         _require(self.sim_dt > 0, c, "sim_dt", f"must be > 0, got {self.sim_dt}")
         _require(self.kp >= 0, c, "kp", f"gains must be non-negative, got {self.kp}")
         _require(self.kd >= 0, c, "kd", f"gains must be non-negative, got {self.kd}")
-        _require(self.effort_limit > 0, c, "effort_limit", f"must be > 0, got {self.effort_limit}")
         _require(self.action_scale > 0, c, "action_scale", f"must be > 0, got {self.action_scale}")
         _require(self.armature >= 0, c, "armature", f"must be >= 0, got {self.armature}")
 
@@ -166,8 +173,8 @@ class EnvConfig:
     base_height_target: float = opt(0.6, "base height the base_height term pulls towards [m]")
     air_time_target: float = opt(0.5, "feet air time that scores 0 in feet_air_time [s]")
     joint_vel_excess_max: float = opt(
-        0.0, "cap on each joint's speed above its limit in joint_vel_limits [rad/s]; 0: no cap, as the paper's "
-        "formula (legged_gym caps at 1)")
+        1.0, "cap on each joint's speed above its limit in joint_vel_limits [rad/s], as Isaac Lab and "
+             "legged_gym compute the term; 0: no cap, the paper's table read literally")
     reward_terms: tuple[str, ...] = opt(
         TERMS,
         "extrinsic reward terms that are computed (see kernels/rewards.py)",
@@ -348,7 +355,9 @@ class TrainConfig:
     variant: Variant = opt(
         "full", "the paper's ablation: which extrinsic terms and terminations are on"
     )
-    iterations: int = opt(1500, "PPO iterations")
+    iterations: int = opt(
+        4167, "PPO iterations; the default is the paper's '100k environmental steps' read as steps per world: "
+              "100k / 24 steps per iteration")
     device: str = opt("auto", "cuda:N, cpu, or auto (CUDA when present, else a small CPU run)")
     run_dir: str = opt("", "run directory; empty = runs/<method>-<time>")
     save_interval: int = opt(100, "checkpoint every this many iterations")

@@ -10,11 +10,17 @@ from pathlib import Path
 from typing import Any, get_origin
 
 from csd.checks import existing_file
-from csd.config.schema import PPOConfig
+from csd.config.schema import ControlConfig, EnvConfig, PPOConfig
 
-RETIRED: dict[type, tuple[str, ...]] = {PPOConfig: ("cuda_graphs", "overlap_updates")}
+RETIRED: dict[type, tuple[str, ...]] = {PPOConfig: ("cuda_graphs", "overlap_updates"), ControlConfig: ("effort_limit",)}
 """Fields an earlier csd wrote, which reading a dictionary accepts and drops. ``cuda_graphs`` and
-``overlap_updates`` were folded into ``fast_update``, which on CUDA does what they turned on."""
+``overlap_updates`` were folded into ``fast_update``, which on CUDA does what they turned on;
+``effort_limit`` (always 80 N·m) is the robot's drive's (``robots/``)."""
+
+LEGACY: dict[type, dict[str, Any]] = {ControlConfig: {"actuator": "ideal"}, EnvConfig: {"joint_vel_excess_max": 0.0}}
+"""What a run whose config predates a field ran with, where that differs from today's default: the ideal
+drive, and the uncapped velocity-limit term. Reading a checkpoint's config (``legacy=True``) fills them in,
+so an old run resumes and evaluates as it was trained."""
 
 
 def to_dict(cfg: Any) -> dict:
@@ -22,10 +28,11 @@ def to_dict(cfg: Any) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(cfg)))
 
 
-def from_dict(cls: type, data: dict, where: str = "") -> Any:
+def from_dict(cls: type, data: dict, where: str = "", legacy: bool = False) -> Any:
     """Build ``cls`` from a nested dictionary, dropping its :data:`RETIRED` fields and rejecting other
     unknown keys by name (and values of the wrong type: each dataclass checks its fields); integers are
-    accepted where a float belongs."""
+    accepted where a float belongs. ``legacy``: a field the dictionary lacks takes its :data:`LEGACY` value,
+    where it has one, instead of its default (a stored run's config)."""
     if not isinstance(data, dict):
         raise ValueError(f"{where or cls.__name__}: must be a JSON object of {cls.__name__} fields, got {data!r}")
     hints = typing.get_type_hints(cls)
@@ -33,13 +40,15 @@ def from_dict(cls: type, data: dict, where: str = "") -> Any:
     unknown = set(data) - names - set(RETIRED.get(cls, ()))
     if unknown:
         raise ValueError(f"{where or cls.__name__}: unknown key(s) {sorted(unknown)}")
-    kwargs = {}
+    kwargs = dict(LEGACY.get(cls, {})) if legacy else {}
     for f in dataclasses.fields(cls):
         if f.name not in data:
+            if legacy and dataclasses.is_dataclass(hints[f.name]):
+                kwargs[f.name] = from_dict(hints[f.name], {}, legacy=True)
             continue
         value, hint = data[f.name], hints[f.name]
         if dataclasses.is_dataclass(hint):
-            kwargs[f.name] = from_dict(hint, value, f"{where or cls.__name__}.{f.name}")
+            kwargs[f.name] = from_dict(hint, value, f"{where or cls.__name__}.{f.name}", legacy)
         elif get_origin(hint) is tuple and isinstance(value, list):
             kwargs[f.name] = tuple(value)  # anything else is left to the dataclass's own check to refuse
         else:
