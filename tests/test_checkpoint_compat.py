@@ -51,3 +51,16 @@ def test_old_pointmass_checkpoint_evaluates_coverage(tmp_path):
                  "--directions", "4", "--magnitudes", "2", "--out", str(out)]) == 0
     result = json.loads((out / "coverage.json").read_text())
     assert len(result["distance"]) == 8 and result["env"] == "pointmass"
+
+
+def test_old_anymal_checkpoint_keeps_the_drive_and_reward_it_was_trained_with():
+    from csd.config import TrainConfig, from_dict, to_dict
+    from train.checkpoint import read_checkpoint, run_config
+
+    path = DATA / "anymal_model_1.pt"
+    cfg = run_config(read_checkpoint(path), path)
+    assert (cfg.env.control.actuator, cfg.env.joint_vel_excess_max) == ("ideal", 0.0)
+    # A config written today names both, so it reads back as written, legacy or not.
+    new = TrainConfig()
+    assert (new.env.control.actuator, new.env.joint_vel_excess_max) == ("dc", 1.0)
+    assert from_dict(TrainConfig, to_dict(new), legacy=True) == new

@@ -376,6 +376,34 @@ def test_curves_command(tmp_path, capsys):
     _images_open(out, ["curves.png"])
 
 
+def test_curves_summarise_each_runs_last_iterations(tmp_path, capsys):
+    from torch.utils.tensorboard import SummaryWriter
+
+    from train.evaluation.compare import SUMMARY_COLUMNS
+
+    _logged_run(tmp_path / "run", [{it: (1.0, 2.0) for it in range(12)}])
+    rng = np.random.default_rng(5)
+    logged = {tag: rng.normal(size=12) for tag in SUMMARY_COLUMNS if tag not in CURVE_TAGS}
+    with SummaryWriter(log_dir=str(tmp_path / "run")) as w:
+        for tag, values in logged.items():
+            for it, v in enumerate(values):
+                if not (tag == "episode/length_mean" and it == 10):  # an iteration that did not log it
+                    w.add_scalar(tag, v, it)
+    out = tmp_path / "out"
+    assert main(["eval", "curves", "--runs", str(tmp_path / "run"), "--last", "4", "--out", str(out)]) == 0
+    summary = json.loads((out / "curves.json").read_text())["run"]["summary"]
+    expected = {tag: float(v[-4:].mean()) for tag, v in logged.items()}
+    expected["episode/length_mean"] = float(logged["episode/length_mean"][[7, 8, 9, 11]].mean())
+    expected["episode/distance_mean"] = 1.0
+    for tag, value in expected.items():
+        assert summary[tag] == pytest.approx(value, rel=1e-5), tag
+    table = (out / "curves.md").read_text().splitlines()
+    assert table[0].startswith("| run | iterations | " + SUMMARY_COLUMNS["episode/length_mean"])
+    assert table[2].startswith("| run | 12 | ") and f"{expected['Skill/skill_error']:.3g}" in table[2]
+    assert table[2] in capsys.readouterr().out
+    assert main(["eval", "curves", "--runs", str(tmp_path / "run"), "--last", "0", "--out", str(out)]) == 2
+
+
 def test_curves_name_a_broken_run_record(tmp_path, capsys):
     _logged_run(tmp_path / "run", [{0: (1.0, 2.0)}])
     (tmp_path / "run" / "resumes.json").write_text("[{")

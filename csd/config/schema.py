@@ -240,7 +240,8 @@ class ObjectiveConfig:
 
     method: Method = opt("ours", "skill-discovery objective")
     sigma: float = opt(
-        1e-3, "intrinsic reward scale σ in 1/(1+σe) (ours); e = ‖NΔφ−z‖² is O(R²) = O(2500) at the start"
+        1e-3, "intrinsic reward scale σ in 1/(1+σe) (ours); the paper gives no value, so this is csd's choice, "
+              "scaled to the skill radius (docs/TRAINING.md says why)"
     )
     smooth_l1_beta: float = opt(5.0, "Smooth L1 β of the encoder loss (ours)")
     lambda_init: float = opt(30.0, "initial Lagrange multiplier")

@@ -19,7 +19,7 @@ from train.checkpoint import env_of, read_checkpoint, run_config
 from train.evaluation import coverage as cov
 from train.evaluation import goal as gl
 from train.evaluation import speed as sp
-from train.evaluation.compare import CURVE_TAGS, compare, training_curves
+from train.evaluation.compare import CURVE_TAGS, compare, summary_table, training_curves
 from train.evaluation.export import export_run
 from train.evaluation.loading import (CPU_MAX_WORLDS, load_run, open_run, require_latent_space, resolve_device,
                                      shipped_policy)
@@ -128,7 +128,7 @@ def _compare(args: argparse.Namespace) -> None:
 
 def _curves(args: argparse.Namespace) -> None:
     out = _out(args, Path("eval-curves"))
-    curves = training_curves(args.runs, args.labels, out)
+    curves = training_curves(args.runs, args.labels, out, args.last)
     for label, c in curves.items():
         mean, top = (v[np.isfinite(v)][-1] for v in (c[CURVE_TAGS[0]], c[CURVE_TAGS[1]]))
         print(f"{label}: {len(c['env_steps'])} iterations ({c['no_episode_end']} with no finished episode), "
@@ -142,6 +142,8 @@ def _curves(args: argparse.Namespace) -> None:
         if t is not None:
             print(f"{label}: {t['fraction']:.0%} of the final distance mean ({t['final']:.2f} m) at iteration "
                   f"{t['iteration']}, {t['env_steps']:.3g} env steps, {t['wall_s'] / 60:.1f} min of training")
+    print(f"the last {args.last} iterations:")
+    print(summary_table(curves), end="")
     print(f"→ {out}")
 
 
@@ -236,6 +238,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = ev_sub.add_parser("curves", help="mean and max travelled distance over training, from the runs' logs")
     p.add_argument("--runs", nargs="+", required=True, help="run directories (with config.json and TensorBoard logs)")
     p.add_argument("--labels", nargs="+", default=None, help="one label per run (default: folder names)")
+    p.add_argument("--last", type=int, default=10, help="curves.md averages each run's last this many iterations")
     p.add_argument("--out", default=None, help="output folder (default: eval-curves)")
     p.set_defaults(func=_curves)
 

@@ -23,6 +23,17 @@ from train.skill_runner import ITERATION_TAG, TIME_TAGS
 COMPARE_COLUMNS = ("speed_mean", "speed_std", "slow_fraction", "occupied_cells", "distance_mean", "distance_max",
                    "goal_success_rate", "goal_final_error", "goal_overshoots")
 CURVE_TAGS = ("episode/distance_mean", "episode/distance_max")
+SUMMARY_COLUMNS: dict[str, str] = {
+    "episode/length_mean": "episode length [steps]",
+    "episode/fall_fraction": "falls",
+    "episode/distance_mean": "distance [m]",
+    "Policy/mean_std": "action std",
+    "Skill/intrinsic_reward": "r_int",
+    "Skill/extrinsic_reward": "r_ext",
+    "episode_reward/joint_vel_limits": "joint_vel_limits",
+    "Skill/skill_error": "skill_error",
+}
+"""The training scalars of ``curves.md`` (each averaged over a run's last iterations), with their headings."""
 
 
 def _check_labels(labels: list[str], items: list[str], what: str, hint: str = "") -> None:
@@ -115,7 +126,7 @@ def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict
     iterations = sorted(set().union(*(v.keys() for v in values.values())))
     if not iterations:
         raise ValueError(f"{run_dir}: its TensorBoard log has no csd training scalars ({ITERATION_TAG}, {', '.join(tags)})")
-    if not any(values[tag] for tag in tags):
+    if not values[tags[0]]:
         raise ValueError(f"{run_dir}: no episode ended in its {len(iterations)} logged iterations, so there are no "
                          f"travelled distances yet (episodes of {cfg.env.episode_length} steps, "
                          f"{cfg.ppo.num_steps_per_env} steps per iteration)")
@@ -160,17 +171,42 @@ def provenance(run_dir: str | Path, curves: dict) -> dict:
             "env_steps_per_s": steps / seconds if timed else None}
 
 
-def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path) -> dict:
+def summary(curves: dict, last: int) -> dict[str, float]:
+    """Each :data:`SUMMARY_COLUMNS` scalar of :func:`read_curves` averaged over the last ``last`` iterations
+    that logged it (NaN where none did)."""
+    out = {}
+    for tag in SUMMARY_COLUMNS:
+        values = curves[tag][np.isfinite(curves[tag])][-last:]
+        out[tag] = float(values.mean()) if values.size else math.nan
+    return out
+
+
+def summary_table(curves: dict[str, dict]) -> str:
+    """A Markdown table of the runs' :func:`summary`, a row per run."""
+    lines = ["| run | iterations | " + " | ".join(SUMMARY_COLUMNS.values()) + " |",
+             "|---" * (len(SUMMARY_COLUMNS) + 2) + "|"]
+    for label, c in curves.items():
+        cells = " | ".join(f"{c['summary'][tag]:.3g}" for tag in SUMMARY_COLUMNS)
+        lines.append(f"| {label} | {len(c['iterations'])} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def training_curves(run_dirs: list[str], labels: list[str] | None, out: Path, last: int = 10) -> dict:
     """Travelled-distance curves of several runs, with each run's :func:`provenance` → ``curves.json``,
-    ``curves.png``."""
+    ``curves.png``, and the training scalars averaged over each run's ``last`` iterations → ``curves.md``."""
     from tools import plots
 
+    if last <= 0:
+        raise ValueError(f"--last must be > 0, got {last}")
     labels = labels or [Path(r).resolve().name for r in run_dirs]
     _check_labels(labels, run_dirs, "runs", " (runs in folders of one name need --labels)")
-    curves = {label: read_curves(run) for label, run in zip(labels, run_dirs)}
+    tags = CURVE_TAGS + tuple(t for t in SUMMARY_COLUMNS if t not in CURVE_TAGS)
+    curves = {label: read_curves(run, tags) for label, run in zip(labels, run_dirs)}
     for run, c in zip(run_dirs, curves.values()):
         c["time_to_skills"] = time_to_skills(c)
         c["run"] = provenance(run, c)
+        c["summary"] = summary(c, last)
     write_json(out / "curves.json", curves)
+    (out / "curves.md").write_text(summary_table(curves))
     plots.distance_curves(out / "curves.png", curves, CURVE_TAGS)
     return curves
