@@ -12,8 +12,10 @@ weights; read here as:
   steps a foot spent off the ground including the touchdown step. Departures from legged_gym: no
   contact filtering over two steps (MuJoCo contacts do not flicker like PhysX mesh contacts)
   and no gating by a command norm (there is no command; the skill drives the motion).
-* ``joint_vel_limits``: −Σ min(max(|q̇| − q̇_lim, 0), cap), the cap ``joint_vel_excess_max`` (inf: none, the
-  paper's formula; legged_gym caps each joint at 1 rad/s so that one flailing joint cannot outweigh the rest).
+* ``joint_vel_limits``: −Σ min(max(|q̇| − q̇_lim, 0), cap), the cap ``joint_vel_excess_max``. Two readings:
+  Isaac Lab's ``joint_vel_limits`` and legged_gym's ``_reward_dof_vel_limits`` cap each joint at 1 rad/s, so
+  one flailing joint cannot outweigh the rest (the config's default); the paper's table writes the excess
+  uncapped (cap inf, the config's 0).
 * ``joint_acc``: −‖(q̇ − q̇_prev)/dt‖².
 * ``action_rate``: −‖a_t − a_{t−1}‖².
 * ``energy``: −Σ|q̇ · τ|, with τ of the last PD substep.

@@ -8,10 +8,10 @@ A config file's errors name the file; every other error names the offending fiel
 from csd.config.flags import add_arguments, command_line, flag, from_args, given_fields, report_cpu_defaults
 from csd.config.schema import (METHODS, ControlConfig, EnvConfig, ObjectiveConfig, PPOConfig, SceneConfig, SkillConfig,
                                TrainConfig)
-from csd.config.serial import RETIRED, differences, from_dict, load, to_dict
+from csd.config.serial import LEGACY, RETIRED, differences, from_dict, load, to_dict
 
 __all__ = [
-    "METHODS", "RETIRED", "ControlConfig", "EnvConfig", "ObjectiveConfig", "PPOConfig", "SceneConfig", "SkillConfig",
+    "LEGACY", "METHODS", "RETIRED", "ControlConfig", "EnvConfig", "ObjectiveConfig", "PPOConfig", "SceneConfig", "SkillConfig",
     "TrainConfig", "add_arguments", "command_line", "differences", "flag", "from_args", "from_dict", "given_fields", "load",
     "report_cpu_defaults", "to_dict",
 ]
