@@ -1,4 +1,4 @@
-"""The ``csd`` command line: ``csd scene``, ``csd train``, ``csd profile``, ``csd eval``.
+"""The ``csd`` command line: ``csd scene``, ``csd train``, ``csd play``, ``csd profile``, ``csd eval``.
 
 Training flags are generated from :class:`csd.config.TrainConfig`; ``--config FILE`` (a JSON file
 such as a run's ``config.json``) supplies a base that the flags given on the command line override.
@@ -48,6 +48,12 @@ def _train(args: argparse.Namespace) -> None:
     print(f"run directory: {run_dir}")
 
 
+def _play(args: argparse.Namespace) -> None:
+    from train.play import play
+
+    play(C.from_args(C.PlayConfig, args))
+
+
 def _profile(args: argparse.Namespace) -> None:
     from train.profiling import run_from_args
 
@@ -80,6 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--verbose", action="store_true", help="also print the networks (always in <run>/networks.txt)")
     C.add_arguments(tr, C.TrainConfig)
     tr.set_defaults(func=_train)
+
+    pl = sub.add_parser("play", help="watch and steer a policy's skills live: in the browser (viser), a desktop "
+                        "window (gl), a USD file (usd)")
+    C.add_arguments(pl, C.PlayConfig)
+    pl.set_defaults(func=_play)
 
     prof = sub.add_parser("profile", help="env throughput vs raw Newton stepping, per stage and per kernel")
     from tools.profile import add_arguments as add_profile_arguments

@@ -1,17 +1,18 @@
-"""Typed, frozen configuration for every part of csd: the dataclasses (:mod:`csd.config.schema`), their
-dictionaries and files (:mod:`csd.config.serial`) and the command line generated from them
-(:mod:`csd.config.flags`), all importable from here.
+"""Typed, frozen configuration for every part of csd: the dataclasses (:mod:`csd.config.schema`, and
+``csd play``'s in :mod:`csd.config.play`), their dictionaries and files (:mod:`csd.config.serial`) and the
+command line generated from them (:mod:`csd.config.flags`), all importable from here.
 
 A config file's errors name the file; every other error names the offending field.
 """
 
 from csd.config.flags import add_arguments, command_line, flag, from_args, given_fields, report_cpu_defaults
+from csd.config.play import PlayConfig
 from csd.config.schema import (METHODS, ControlConfig, EnvConfig, ObjectiveConfig, PPOConfig, SceneConfig, SkillConfig,
                                TrainConfig)
 from csd.config.serial import RETIRED, differences, from_dict, load, to_dict
 
 __all__ = [
-    "METHODS", "RETIRED", "ControlConfig", "EnvConfig", "ObjectiveConfig", "PPOConfig", "SceneConfig", "SkillConfig",
-    "TrainConfig", "add_arguments", "command_line", "differences", "flag", "from_args", "from_dict", "given_fields", "load",
+    "METHODS", "RETIRED", "ControlConfig", "EnvConfig", "ObjectiveConfig", "PPOConfig", "PlayConfig", "SceneConfig",
+    "SkillConfig", "TrainConfig", "add_arguments", "command_line", "differences", "flag", "from_args", "from_dict", "given_fields", "load",
     "report_cpu_defaults", "to_dict",
 ]

@@ -7,6 +7,7 @@ import dataclasses
 import io
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 from rsl_rl.env import VecEnv
@@ -16,11 +17,14 @@ from torch import nn
 import csd
 from csd.checks import check_device
 from csd.config import TrainConfig
-from csd.envs import build_env
+from csd.envs import ANYMAL, build_env
 from csd.objectives import objective_class, skill_prior
 from csd.skills import SkillPrior
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.evaluation.rollouts import SkillWriter
+
+if TYPE_CHECKING:
+    from train.runner import SkillRunner
 
 CPU_MAX_WORLDS = 64
 """Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
@@ -42,7 +46,7 @@ class LoadedRun:
     """A checkpoint ready for inference: its config, an env of its kind and the deterministic actor and φ.
 
     Attributes:
-        path: the checkpoint file.
+        path: the checkpoint file (``None``: an untrained policy, :func:`untrained_run`).
         config: the run's resolved :class:`TrainConfig`.
         env: the env (``num_envs`` worlds, episodes of ``env.max_episode_length`` steps).
         actor: the policy (``actor(obs)`` is the deterministic action).
@@ -51,7 +55,7 @@ class LoadedRun:
         iteration: training iterations of the checkpoint.
     """
 
-    path: Path
+    path: Path | None
     config: TrainConfig
     env: VecEnv
     actor: MLPModel
@@ -123,16 +127,12 @@ def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
                          "tracking (ours, lsd and metra have one)")
 
 
-def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None = None,
-             episode_length: int | None = None, loaded: dict | None = None) -> LoadedRun:
-    """Build the env of a checkpoint's run (``num_envs`` worlds, episodes of ``episode_length`` steps; defaults:
-    the run's) and load the actor and φ into it (``loaded``: the checkpoint as already read). A checkpoint whose
-    networks do not fit the env it describes is refused with the mismatching fields named (``SkillRunner.load``)."""
+def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: int | None, kind: str,
+           settings: dict) -> tuple[TrainConfig, VecEnv, SkillRunner]:
+    """The run's config with ``num_envs`` worlds and episodes of ``episode_length`` steps (defaults: the run's), an
+    env of ``kind`` and a runner of untrained networks on it."""
     from train.runner import SkillRunner
 
-    path = Path(checkpoint)
-    loaded = read_checkpoint(path) if loaded is None else loaded
-    cfg = run_config(loaded, path)
     device = resolve_device(device)
     n = int(num_envs if num_envs is not None else cfg.env.num_envs)
     length = int(episode_length if episode_length is not None else cfg.env.episode_length)
@@ -140,14 +140,35 @@ def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None 
         raise ValueError(f"--num-envs and --steps must be > 0, got {n} and {length}")
     env_cfg = dataclasses.replace(cfg.env, num_envs=n, episode_length=length)
     cfg = dataclasses.replace(cfg, env=env_cfg, device=device)
-    env = build_env(cfg, device, *env_of(loaded))
+    env = build_env(cfg, device, kind, settings)
     env.set_skill_sampler(SkillWriter(torch.zeros(n, skill_prior(cfg.skill, cfg.objective.method).width, device=device)))
     # rsl-rl prints the networks when it builds them; evaluation output stays the results alone.
     with contextlib.redirect_stdout(io.StringIO()):
         runner = SkillRunner(env, cfg, None, device)
-    runner.load(path, load_cfg={"actor": True, "encoder": True}, loaded=loaded)
+    return cfg, env, runner
+
+
+def _loaded(path: Path | None, cfg: TrainConfig, env: VecEnv, runner: SkillRunner, iteration: int) -> LoadedRun:
     runner.alg.eval_mode()
-    return LoadedRun(path, cfg, env, runner.alg.get_policy(), runner.alg.encoder, device, int(loaded.get("iter", 0)))
+    return LoadedRun(path, cfg, env, runner.alg.get_policy(), runner.alg.encoder, cfg.device, iteration)
+
+
+def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None = None,
+             episode_length: int | None = None, loaded: dict | None = None) -> LoadedRun:
+    """Build the env of a checkpoint's run (``num_envs`` worlds, episodes of ``episode_length`` steps; defaults:
+    the run's) and load the actor and φ into it (``loaded``: the checkpoint as already read). A checkpoint whose
+    networks do not fit the env it describes is refused with the mismatching fields named (``SkillRunner.load``)."""
+    path = Path(checkpoint)
+    loaded = read_checkpoint(path) if loaded is None else loaded
+    cfg, env, runner = _build(run_config(loaded, path), device, num_envs, episode_length, *env_of(loaded))
+    runner.load(path, load_cfg={"actor": True, "encoder": True}, loaded=loaded)
+    return _loaded(path, cfg, env, runner, int(loaded.get("iter", 0)))
+
+
+def untrained_run(cfg: TrainConfig, device: str = "auto", num_envs: int | None = None,
+                  episode_length: int | None = None) -> LoadedRun:
+    """:func:`load_run` of a run that has not trained yet: ``cfg``'s ANYmal env and freshly initialised networks."""
+    return _loaded(None, *_build(cfg, device, num_envs, episode_length, ANYMAL, {}), 0)
 
 
 def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: int, steps: int | None,

@@ -1,0 +1,155 @@
+"""The worlds ``csd play`` steps: the skills its controls ask for, one policy step at a time, and what a
+viewer plots of each step (base speed, intrinsic reward, distance to the goal)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict
+
+from csd.config import TrainConfig
+from csd.config.play import Mode, PlayConfig
+from csd.goal import GoalController
+from csd.objectives import Objective, make_objective
+from train.checkpoint import read_checkpoint, run_config
+from train.evaluation.loading import (SHIPPED_POLICY, LoadedRun, load_run, require_latent_space, resolve_device,
+                                      untrained_run)
+from train.evaluation.rollouts import SkillWriter, set_skills
+
+
+@dataclass(frozen=True)
+class Controls:
+    """What the worlds are asked to do; the fields are :class:`PlayConfig`'s of the same names."""
+
+    mode: Mode = "skill"
+    direction_deg: float = 0.0
+    magnitude: float = 1.0
+    heading: float = 0.0
+    skill_index: int = 0
+    goal: tuple[float, ...] = (2.0, 0.0)
+
+    @classmethod
+    def of(cls, cfg: PlayConfig) -> Controls:
+        return cls(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(cls)})
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One policy step, averaged over the worlds: base speed [m/s] (horizontal, base frame), the intrinsic reward
+    r_int of (s_t, s_t+1, z), and the distance [m] from the base to the goal (NaN outside goal mode)."""
+
+    speed: float
+    intrinsic_reward: float
+    goal_distance: float
+
+
+def open_policy(cfg: PlayConfig) -> tuple[LoadedRun, Objective]:
+    """The run ``cfg`` plays (``--checkpoint``, else the shipped policy, else an untrained Ours 2-D policy, said on
+    stderr) with ``cfg.num_envs`` worlds, and its objective as it trained (r_int scales with its episodes)."""
+    device = resolve_device(cfg.device)
+    length = cfg.episode_length or None
+    path = Path(cfg.checkpoint) if cfg.checkpoint else SHIPPED_POLICY if SHIPPED_POLICY.is_file() else None
+    if path is None:
+        print(f"csd play: no --checkpoint given and this install has no shipped policy ({SHIPPED_POLICY.name}): "
+              "playing an untrained policy", file=sys.stderr)
+        trained = TrainConfig()
+        run = untrained_run(trained, device, cfg.num_envs, length)
+    else:
+        loaded = read_checkpoint(path)
+        trained = run_config(loaded, path)
+        run = load_run(path, device, cfg.num_envs, length, loaded=loaded)
+    if getattr(run.env, "scene", None) is None:
+        raise ValueError(f"{path} is a {run.env.kind} run; csd play shows the Newton scene of the ANYmal env")
+    if cfg.mode == "goal":
+        require_latent_space(run.config, path or "the untrained policy")
+    return run, make_objective(trained.objective, trained.env.episode_length)
+
+
+class Player:
+    """Steps a loaded run's worlds with the skills that :attr:`controls` asks for, recomputed every step.
+
+    ``skill``: every world gets z = R·m·u, u the unit vector at ``direction_deg`` in the latent plane (lifted by
+    ``heading`` into the third dimension for 3-D skills; a unit-length prior takes u itself); ``spread``: world i
+    turns u by 2π·i/N; ``goal``: z = φ(s_goal) − φ(s_t) (:class:`csd.goal.GoalController`, as ``csd eval goal``
+    closes the loop), the goal from each world's spawn. Discrete skills: ``skill_index``, or world i's i mod K.
+    """
+
+    def __init__(self, run: LoadedRun, objective: Objective, controls: Controls) -> None:
+        self.run, self.objective, self.controls = run, objective, controls
+        self.env = run.env
+        self.prior = run.prior
+        self.has_heading = run.skill_dim == 3 and run.quat_columns is not None
+        self.goal_controller = (GoalController(run.encoder, run.position_columns,
+                                               run.quat_columns if self.has_heading else None, run.radius,
+                                               run.prior.distribution == "sphere")
+                                if run.latent_space else None)
+        self._writer = SkillWriter(torch.zeros(self.env.num_envs, run.skill_dim, device=run.device))
+        velocity = self.env.state_slices.get("base_lin_vel")
+        self._velocity = (velocity.start, velocity.start + 2) if velocity is not None else None
+        self.steps = 0
+        self.reset()
+
+    @property
+    def time(self) -> float:
+        """[s] simulated since the start (a reset does not turn it back: a recording's clock runs on)."""
+        return self.steps * self.run.dt
+
+    def reset(self) -> None:
+        """Every world back to its spawn."""
+        with torch.inference_mode():
+            self.env.reset()
+
+    def goal(self) -> torch.Tensor:
+        """The goal of every world, float (N, 2 | 3): x, y [m] and, for 3-D skills with a heading, the yaw [rad]."""
+        g = self.controls.goal
+        values = [g[0], g[1]] + ([math.radians(g[2])] if self.has_heading and len(g) == 3 else [])
+        return torch.tensor(values, device=self.run.device).expand(self.env.num_envs, -1)
+
+    def skills(self, state: torch.Tensor) -> torch.Tensor:
+        """The z, float (N, d), that :attr:`controls` asks for in the raw states (N, S)."""
+        c, N, prior = self.controls, self.env.num_envs, self.prior
+        if c.mode == "goal":
+            if self.goal_controller is None:
+                raise ValueError(f"goal mode needs a latent space φ; this is a {self.run.config.objective.method} run")
+            return self.goal_controller(state, self.goal())
+        spread = c.mode == "spread"
+        index = torch.arange(N, device=state.device)
+        if prior.discrete:
+            return F.one_hot(index % prior.width if spread else torch.full_like(index, c.skill_index % prior.width),
+                             prior.width).float()
+        angle = math.radians(c.direction_deg) + (2 * math.pi * index / N if spread else torch.zeros(N, device=state.device))
+        planar = math.sqrt(1.0 - c.heading**2) if prior.width == 3 else 1.0
+        u = [planar * torch.cos(angle), planar * torch.sin(angle)]
+        if prior.width == 3:
+            u.append(torch.full_like(angle, c.heading))
+        u = torch.stack(u, dim=1)
+        return u if prior.distribution == "sphere" else prior.radius * c.magnitude * u
+
+    def apply_controls(self) -> TensorDict:
+        """Write the skills of :attr:`controls` into every world and return the observations the policy acts on."""
+        with torch.inference_mode():
+            return set_skills(self.env, self._writer, self.skills(self.env.get_observations()["state"]))
+
+    def step(self) -> Telemetry:
+        """One policy step of every world under :attr:`controls`."""
+        obs = self.apply_controls()
+        with torch.inference_mode():
+            state, z = obs["state"].clone(), obs["skill"].clone()
+            _, _, _, extras = self.env.step(self.run.actor(obs))
+            after = extras["next_state"]
+            r_int = self.objective.intrinsic_reward(self.objective.embed(self.run.encoder, state, after), z)
+            p0 = self.run.position_columns[0]
+            if self._velocity is not None:
+                speed = torch.linalg.vector_norm(after[:, self._velocity[0]:self._velocity[1]], dim=1)
+            else:
+                speed = torch.linalg.vector_norm(after[:, p0:p0 + 2] - state[:, p0:p0 + 2], dim=1) / self.run.dt
+            distance = (torch.linalg.vector_norm(after[:, p0:p0 + 2] - self.goal()[:, :2], dim=1).mean()
+                        if self.controls.mode == "goal" else torch.tensor(math.nan))
+        self.steps += 1
+        return Telemetry(float(speed.mean()), float(r_int.mean()), float(distance))
