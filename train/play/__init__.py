@@ -12,7 +12,7 @@ import time
 from csd.config.play import PlayConfig
 from train.play.panel import Panel
 from train.play.session import Controls, Player, Telemetry, open_policy
-from train.play.viewers import GoalMarkers, check_viewer, make_viewer
+from train.play.viewers import GoalMarkers, check_viewer, frame_worlds, make_viewer
 from train.signals import StopSignals, Stopped
 
 __all__ = ["Controls", "Panel", "Player", "Session", "Telemetry", "play"]
@@ -43,6 +43,7 @@ class Session:
             self.viewer.set_model(self.scene.model)
             self.viewer.set_world_offsets((cfg.spacing, cfg.spacing, 0.0))
             self.goals = GoalMarkers(self.viewer, run.env.num_envs)
+            frame_worlds(self.viewer, self.goals.offsets)
             self.panel = None
             if cfg.viewer == "viser":
                 self.panel = Panel(self.viewer.server, self.player, self.player.controls, describe(self.player))

@@ -4,7 +4,6 @@ the scene draws besides the robots (the goals)."""
 from __future__ import annotations
 
 import errno
-import importlib.util
 import ipaddress
 import socket
 import sys
@@ -21,6 +20,8 @@ from csd.metrics import REACH_RADIUS
 VISER_INSTALL = "pip install 'viser>=1.1.1' (in a csd checkout: pip install -e '.[viewer]')"
 """What installs the browser viewer's package."""
 GOAL_COLOR = (0.95, 0.55, 0.1)
+CAMERA_PITCH_DEG, CAMERA_YAW_DEG, CAMERA_DISTANCE = -25.0, 45.0, 6.0
+"""The camera's view of the worlds: pitch and yaw [deg], distance [m] beyond their extent."""
 ARROW = 0.5
 """[m] length of the goal yaw's arrow."""
 
@@ -29,8 +30,10 @@ def check_viewer(cfg: PlayConfig) -> None:
     """What ``cfg``'s viewer needs that can be checked before any work: its package, a free port, a writable
     ``--record`` folder; a ValueError names the flag."""
     if cfg.viewer == "viser":
-        if importlib.util.find_spec("viser") is None:
-            raise ValueError(f"--viewer viser needs the viser package: {VISER_INSTALL}")
+        try:
+            import viser
+        except ImportError as e:
+            raise ValueError(f"--viewer viser needs the viser package: {VISER_INSTALL}") from e
         check_port(cfg.host, cfg.port)
     if cfg.record:
         writable_folder(Path(cfg.record).resolve().parent, "--record", create=False)
@@ -88,6 +91,16 @@ def make_viewer(cfg: PlayConfig, fps: int):
     from newton.viewer import ViewerNull
 
     return ViewerNull(num_frames=sys.maxsize)
+
+
+def frame_worlds(viewer, offsets: np.ndarray) -> None:
+    """Point the camera from above and behind at the middle of the worlds (``offsets`` (N, 3) [m]), far enough
+    back to see them all."""
+    pitch, yaw = np.radians(CAMERA_PITCH_DEG), np.radians(CAMERA_YAW_DEG)
+    front = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
+    extent = float(np.ptp(offsets[:, :2], axis=0).max()) if len(offsets) > 1 else 0.0
+    position = offsets.mean(axis=0) - front * (CAMERA_DISTANCE + extent)
+    viewer.set_camera(wp.vec3(*position.astype(np.float32)), CAMERA_PITCH_DEG, CAMERA_YAW_DEG)
 
 
 class GoalMarkers:
