@@ -150,3 +150,33 @@ def test_a_browser_draws_the_robots(session, tmp_path):
     h, w = image.shape
     view = image[int(0.3 * h):int(0.95 * h), int(0.2 * w):int(0.7 * w)]
     assert (view < 150).sum() > 500, f"no robot in the screenshot {shot}"
+
+
+def _read_viser(path: Path) -> dict:
+    """A .viser recording as viser's serializer writes it: the inner size, then zstd of (msgpack length, msgpack,
+    binary buffers)."""
+    import msgspec
+    import zstandard
+
+    data = path.read_bytes()
+    inner = zstandard.ZstdDecompressor().decompress(data[8:], max_output_size=int.from_bytes(data[:8], "little"))
+    length = int.from_bytes(inner[:8], "little")
+    return msgspec.msgpack.decode(inner[8:8 + length])
+
+
+def test_a_recording_is_written_and_reads_back(tmp_path, capsys):
+    pytest.importorskip("viser")
+    from train.checkpoint import read_checkpoint, run_config
+
+    path = tmp_path / "skills.viser"
+    argv = ["play", "--checkpoint", CHECKPOINT, "--port", "0", "--mode", "goal", "--record", str(path), "--steps", "3"]
+    assert main([*argv, *WORLDS]) == 0
+    assert f"wrote {path} (3 steps)" in capsys.readouterr().out
+    recording = _read_viser(path)
+    dt = run_config(read_checkpoint(CHECKPOINT), CHECKPOINT).env.control.dt
+    assert recording["durationSeconds"] == pytest.approx(3 * dt)
+    names = {m.get("name", "") for _, m in recording["messages"]}
+    assert any(n.startswith("/model/shapes/") for n in names) and "/goal/disc" in names
+    moved = [t for t, m in recording["messages"] if m["type"] == "SceneNodeUpdateMessage" and "batched_wxyzs" in m["updates"]]
+    # The robots' poses of every step; a frame's messages play from the end of the frame before it.
+    assert np.unique(np.round(np.array(moved) / dt)).tolist() == [0, 1, 2]
