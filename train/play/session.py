@@ -64,7 +64,7 @@ def open_policy(cfg: PlayConfig) -> tuple[LoadedRun, Objective]:
         loaded = read_checkpoint(path)
         trained = run_config(loaded, path)
         run = load_run(path, device, cfg.num_envs, length, loaded=loaded)
-    if getattr(run.env, "scene", None) is None:
+    if run.env.scene is None:
         raise ValueError(f"{path} is a {run.env.kind} run; csd play shows the Newton scene of the ANYmal env")
     if cfg.mode == "goal":
         require_latent_space(run.config, path or "the untrained policy")
