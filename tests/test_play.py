@@ -75,6 +75,13 @@ def test_a_port_in_use_is_one_line_and_starts_nothing(capsys):
     assert threading.active_count() == threads
 
 
+def test_only_loopback_addresses_keep_the_viewer_to_this_machine():
+    from train.play.viewers import is_loopback
+
+    assert all(is_loopback(h) for h in ("127.0.0.1", "127.0.1.1", "::1", "localhost"))
+    assert not any(is_loopback(h) for h in ("0.0.0.0", "::", "192.168.1.5", "example.org"))
+
+
 @pytest.fixture(scope="module")
 def session():
     """A served viser session of 2 worlds of the test checkpoint, its scene drawn once."""
