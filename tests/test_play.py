@@ -184,6 +184,7 @@ def test_a_recording_is_written_and_reads_back(tmp_path, capsys):
     assert recording["durationSeconds"] == pytest.approx(3 * dt)
     names = {m.get("name", "") for _, m in recording["messages"]}
     assert any(n.startswith("/model/shapes/") for n in names) and "/goal/disc" in names
-    moved = [t for t, m in recording["messages"] if m["type"] == "SceneNodeUpdateMessage" and "batched_wxyzs" in m["updates"]]
+    moved = [t for t, m in recording["messages"]
+             if m["type"] == "SceneNodeUpdateMessage" and "batched_wxyzs" in m["updates"]]
     # The robots' poses of every step; a frame's messages play from the end of the frame before it.
     assert np.unique(np.round(np.array(moved) / dt)).tolist() == [0, 1, 2]

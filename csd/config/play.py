@@ -65,4 +65,5 @@ class PlayConfig:
                      "record with --viewer viser (FILE.viser) or --viewer usd (FILE.usd)")
             _require(Path(self.record).suffix in suffixes, c, "record",
                      f"the {self.viewer} viewer writes {' or '.join(suffixes)} files, got {self.record}")
-        _require(self.viewer != "usd" or bool(self.record), c, "record", "--viewer usd writes a file: pass --record FILE.usd")
+        _require(self.viewer != "usd" or bool(self.record), c, "record",
+                 "--viewer usd writes a file: pass --record FILE.usd")

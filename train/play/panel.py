@@ -37,7 +37,8 @@ class Panel:
         names = [n for n, m in MODES.items() if m != "goal" or player.goal_controller is not None]
         with gui.add_folder("Skills", order=1.0):
             gui.add_markdown(about)
-            self.mode = gui.add_dropdown("mode", names, initial_value=next(n for n in names if MODES[n] == controls.mode))
+            start = next(n for n in names if MODES[n] == controls.mode)
+            self.mode = gui.add_dropdown("mode", names, initial_value=start)
             self.direction = self.magnitude = self.heading = self.skill_index = None
             if prior.discrete:
                 self.skill_index = gui.add_slider("skill", 0, prior.width - 1, 1, controls.skill_index % prior.width)
@@ -57,7 +58,8 @@ class Panel:
                 self.goal_x = gui.add_number("goal x [m]", float(g[0]), step=0.1, hint="from each world's spawn")
                 self.goal_y = gui.add_number("goal y [m]", float(g[1]), step=0.1, hint="from each world's spawn")
                 if player.has_heading:
-                    self.goal_yaw = gui.add_slider("goal yaw [deg]", -180.0, 180.0, 1.0, _degrees(g[2]) if len(g) == 3 else 0.0)
+                    yaw = _degrees(g[2]) if len(g) == 3 else 0.0
+                    self.goal_yaw = gui.add_slider("goal yaw [deg]", -180.0, 180.0, 1.0, yaw)
         self._skill = [h for h in (self.direction, self.magnitude, self.heading, self.skill_index) if h is not None]
         self._goal = [h for h in (self.goal_x, self.goal_y, self.goal_yaw) if h is not None]
         self.mode.on_update(lambda _: self._show())

@@ -123,7 +123,7 @@ class Player:
         if prior.discrete:
             return F.one_hot(index % prior.width if spread else torch.full_like(index, c.skill_index % prior.width),
                              prior.width).float()
-        angle = math.radians(c.direction_deg) + (2 * math.pi * index / N if spread else torch.zeros(N, device=state.device))
+        angle = math.radians(c.direction_deg) + (2 * math.pi / N) * index * float(spread)
         planar = math.sqrt(1.0 - c.heading**2) if prior.width == 3 else 1.0
         u = [planar * torch.cos(angle), planar * torch.sin(angle)]
         if prior.width == 3:

@@ -52,8 +52,10 @@ def check_port(host: str, port: int) -> None:
             s.bind(address)
         except OSError as e:
             if e.errno == errno.EADDRINUSE:
-                raise ValueError(f"--port {port}: {host}:{port} is in use; pass another --port (0: any free one)") from e
-            raise ValueError(f"--host {host}: cannot serve there ({e.strerror or e})") from e
+                why = f"--port {port}: {host}:{port} is in use; pass another --port (0: any free one)"
+            else:
+                why = f"--host {host}: cannot serve there ({e.strerror or e})"
+            raise ValueError(why) from e
 
 
 def is_loopback(host: str) -> bool:
