@@ -188,3 +188,22 @@ def test_a_recording_is_written_and_reads_back(tmp_path, capsys):
              if m["type"] == "SceneNodeUpdateMessage" and "batched_wxyzs" in m["updates"]]
     # The robots' poses of every step; a frame's messages play from the end of the frame before it.
     assert np.unique(np.round(np.array(moved) / dt)).tolist() == [0, 1, 2]
+
+
+def test_3d_skills_take_the_heading_and_goals_their_yaw():
+    from csd.config import SkillConfig, TrainConfig
+    from csd.objectives import make_objective
+    from train.evaluation.loading import untrained_run
+    from train.play import Controls, Player
+
+    cfg = TrainConfig(skill=SkillConfig(skill_dim=3))
+    run = untrained_run(cfg, "cpu", num_envs=2)
+    player = Player(run, make_objective(cfg.objective, cfg.env.episode_length),
+                    Controls(direction_deg=180.0, magnitude=0.5, heading=0.6))
+    z = player.apply_controls()["policy"][:, -3:]
+    radius = cfg.skill.skill_radius
+    assert torch.allclose(z, torch.tensor([[-0.4 * radius, 0.0, 0.3 * radius]] * 2), atol=1e-4)
+    player.controls = Controls(mode="goal", goal=(1.0, -1.0, 90.0))
+    assert torch.allclose(player.goal(), torch.tensor([[1.0, -1.0, math.pi / 2]] * 2))
+    assert torch.allclose(player.apply_controls()["policy"][:, -3:],
+                          player.goal_controller(run.env.get_observations()["state"], player.goal()))
