@@ -51,7 +51,7 @@ def anymal_runner():
 
     def make(device: str):
         from csd.config import EnvConfig, TrainConfig
-        from csd.envs import build_env
+        from csd.env_registry import build_env
         from csd.skills import SkillSampler
         from train.runner import SkillRunner
 

@@ -45,7 +45,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     import torch
 
     from csd.config import TrainConfig, from_dict
-    from csd.envs import build_env
+    from csd.env_registry import build_env
     from csd.skills import SkillSampler
     from train.runner import SkillRunner
 

@@ -285,7 +285,7 @@ def test_record_errors_name_the_flag(checkpoint, tmp_path, capsys, monkeypatch):
 
 @pytest.mark.slow
 def test_goal_on_anymal_with_recording(tmp_path):
-    from csd.envs import build_env
+    from csd.env_registry import build_env
     from csd.skills import SkillSampler
     from train.runner import SkillRunner
 

@@ -560,7 +560,7 @@ def test_episode_means_weight_each_step_by_the_worlds_that_ended(tmp_path):
 def test_random_episode_start_spreads_the_anymal_worlds_resets():
     """The runner writes random start points into the counter the env's kernels read (not a rebound
     tensor), so the first time-outs come at different steps for different worlds."""
-    from csd.env import AnymalEnv
+    from csd.anymal_env import AnymalEnv
 
     length = 12
     cfg = C.TrainConfig(device="cpu", seed=1, env=C.EnvConfig(num_envs=8, episode_length=length),

@@ -20,7 +20,7 @@ import torch
 import warp as wp
 
 from csd.config import ControlConfig, EnvConfig
-from csd.env import AnymalEnv
+from csd.anymal_env import AnymalEnv
 from kernels.rewards import TERMS
 
 

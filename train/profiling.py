@@ -9,7 +9,7 @@ import torch
 
 from csd.checks import check_device
 from csd.config import TrainConfig, load, report_cpu_defaults
-from csd.envs import build_env
+from csd.env_registry import build_env
 from csd.objectives import skill_prior
 from csd.skills import SkillSampler
 from tools import profile

@@ -27,7 +27,7 @@ from rsl_rl.env import VecEnv
 
 from csd.checks import check_device, writable_folder
 from csd.config import EnvConfig, TrainConfig, differences, flag, from_args, report_cpu_defaults, to_dict
-from csd.envs import ANYMAL, build_env
+from csd.env_registry import ANYMAL, build_env
 from csd.objectives import skill_prior
 from csd.skills import SkillSampler
 from train.checkpoint import env_of, read_checkpoint, run_config

@@ -17,7 +17,7 @@ from torch import nn
 import csd
 from csd.checks import check_device
 from csd.config import TrainConfig
-from csd.envs import ANYMAL, build_env
+from csd.env_registry import ANYMAL, build_env
 from csd.objectives import objective_class, skill_prior
 from csd.skills import SkillPrior
 from train.checkpoint import env_of, read_checkpoint, run_config

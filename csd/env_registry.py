@@ -38,7 +38,7 @@ def build_env(cfg: TrainConfig, device: str, kind: str = ANYMAL, settings: dict[
     if kind == ANYMAL:
         if settings:
             raise ValueError(f"the {ANYMAL} env takes its settings from the run's config, not {sorted(settings)}")
-        from csd.env import AnymalEnv
+        from csd.anymal_env import AnymalEnv
 
         return AnymalEnv(cfg.env, skill_dim=width, device=device, seed=cfg.seed)
     from csd.pointmass import PointMassEnv
