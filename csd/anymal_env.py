@@ -20,16 +20,17 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable
+from typing import Any
 from types import SimpleNamespace
 
 import torch
 import warp as wp
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from csd.checks import check_device
-from csd.config import EnvConfig
+from csd.config import EnvConfig, TrainConfig
 from csd.scene import Scene
+from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
 from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
@@ -43,7 +44,7 @@ _CARRIED = ("actions", "prev_actions", "prev_joint_vel", "feet_air_time", "episo
             "reset_count", "nonfinite_count", "spawn_xy", "contact_force")
 
 
-class AnymalEnv(VecEnv):
+class AnymalEnv(SkillEnv):
     """N ANYmal-C worlds on flat ground, stepped at 50 Hz with a 400 Hz PD loop.
 
     Args:
@@ -148,8 +149,8 @@ class AnymalEnv(VecEnv):
         # extras["log"] (see _log): per reward term, the distance mean, the length and the fall fraction
         # (means over the ended worlds), then the distance max and overflows.
         log_keys = [f"/episode_reward/{name}" for name in self.reward_terms]
-        log_keys += ["/episode/distance_mean", "/episode/length_mean", "/episode/fall_fraction",
-                     "/episode/distance_max", "/solver/overflow_worlds_max"]
+        log_keys += [DISTANCE_MEAN, "/episode/length_mean", "/episode/fall_fraction", DISTANCE_MAX,
+                     "/solver/overflow_worlds_max"]
         self._log_buf = torch.zeros(len(log_keys), device=device)
         self._extras = {
             "time_outs": self._time_out_t,
@@ -201,6 +202,17 @@ class AnymalEnv(VecEnv):
         ]
 
     # ------------------------------------------------------------------------------------------
+    # The skill env contract
+
+    @classmethod
+    def from_config(cls, cfg: TrainConfig, skill_dim: int, device: str, settings: dict[str, Any]) -> AnymalEnv:
+        if settings:
+            raise ValueError(f"the {cls.kind} env takes its settings from the run's config, not {sorted(settings)}")
+        return cls(cfg.env, skill_dim=skill_dim, device=device, seed=cfg.seed)
+
+    @classmethod
+    def policy_dt(cls, cfg: TrainConfig, settings: dict[str, Any]) -> float:
+        return cfg.env.control.dt
 
     def settings(self) -> dict:
         """Nothing beyond the run's config: its ``EnvConfig`` describes this env whole."""

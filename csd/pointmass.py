@@ -1,4 +1,4 @@
-"""A batched point mass in torch, with the same env contract as the ANYmal-C env (see docs/ARCHITECTURE.md).
+"""A batched point mass in torch, a :class:`csd.skill_env.SkillEnv` as the ANYmal-C env is.
 
 Each world is a point in R^dim that moves with the commanded velocity v = max_speed·clip(a, −1, 1),
 capped at ‖v‖ ≤ max_speed so that no direction is faster than another, for ``dt`` per policy step:
@@ -13,14 +13,17 @@ It is small enough to train on a CPU in a minute, which is what the learning tes
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from csd.config import TrainConfig
+from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
 from csd.skills import SkillHook
 
 
-class PointMassEnv(VecEnv):
+class PointMassEnv(SkillEnv):
     """N point masses. Observation groups (all float32, batch N):
 
     * ``policy``: last velocity / max_speed (dim) ⊕ z (d)
@@ -88,6 +91,15 @@ class PointMassEnv(VecEnv):
         self.skill = torch.zeros(num_envs, skill_dim, device=device)
         self._skill_hook: SkillHook | None = None
 
+    @classmethod
+    def from_config(cls, cfg: TrainConfig, skill_dim: int, device: str, settings: dict[str, Any]) -> PointMassEnv:
+        return cls(cfg.env.num_envs, episode_length=cfg.env.episode_length, skill_dim=skill_dim, device=device,
+                   **settings)
+
+    @classmethod
+    def policy_dt(cls, cfg: TrainConfig, settings: dict[str, Any]) -> float:
+        return float(settings["dt"])
+
     def settings(self) -> dict:
         """The constructor's arguments that a run's config does not give (it gives the world count, the episode
         length and the width of z): what a checkpoint stores to rebuild this env."""
@@ -134,7 +146,7 @@ class PointMassEnv(VecEnv):
         extras = {
             "time_outs": done.clone(),
             "next_state": self._state(),
-            "log": {"/episode/distance_mean": distance.sum() / count, "/episode/distance_max": distance.max()},
+            "log": {DISTANCE_MEAN: distance.sum() / count, DISTANCE_MAX: distance.max()},
         }
         self._reset(time_out)
         return self.get_observations(), reward, done, extras

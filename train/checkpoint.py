@@ -14,7 +14,8 @@ import torch
 
 from csd.checks import existing_file
 from csd.config import TrainConfig, from_dict
-from csd.env_registry import ANYMAL, POINT_MASS
+from csd.env_registry import DEFAULT_KIND
+from csd.pointmass import PointMassEnv
 
 TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",
                  "lagrange_optimizer_state_dict")
@@ -85,5 +86,5 @@ def env_of(loaded: dict) -> tuple[str, dict]:
         return loaded["env"]["kind"], dict(loaded["env"]["settings"])
     legacy = loaded.get("env_cfg")
     if isinstance(legacy, dict):
-        return POINT_MASS, {k: v for k, v in legacy.items() if k not in _DERIVED}
-    return ANYMAL, {}
+        return PointMassEnv.kind, {k: v for k, v in legacy.items() if k not in _DERIVED}
+    return DEFAULT_KIND, {}

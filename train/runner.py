@@ -23,12 +23,12 @@ from datetime import datetime
 from pathlib import Path
 
 import torch
-from rsl_rl.env import VecEnv
 
 from csd.checks import check_device, writable_folder
 from csd.config import EnvConfig, TrainConfig, differences, flag, from_args, report_cpu_defaults, to_dict
-from csd.env_registry import ANYMAL, build_env
+from csd.env_registry import DEFAULT_KIND, build_env
 from csd.objectives import skill_prior
+from csd.skill_env import SkillEnv
 from csd.skills import SkillSampler
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import ITERATION_TAG, SkillRunner
@@ -149,7 +149,7 @@ def _record_resume(run_dir: Path, record: dict) -> None:
     os.replace(tmp, path)
 
 
-def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None,
+def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = None,
           given: Collection[str] | None = None, verbose: bool = False) -> Path:
     """Train (or resume) a run; returns its run directory.
 
@@ -187,7 +187,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: VecEnv | None = None
         writable_folder(run_dir, "TrainConfig.run_dir", create=False)
     torch.manual_seed(seed)
     if env is None:
-        kind, settings = env_of(loaded) if loaded is not None else (ANYMAL, {})
+        kind, settings = env_of(loaded) if loaded is not None else (DEFAULT_KIND, {})
         env = build_env(dataclasses.replace(cfg, seed=seed), device, kind, settings)
     sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), seed, env.device)
     env.set_skill_sampler(sampler)

@@ -11,13 +11,13 @@ import time
 from pathlib import Path
 
 import torch
-from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
 from csd.config import TrainConfig, to_dict
 from csd.encoder import encoder_columns
 from csd.ppo import SkillPPO
+from csd.skill_env import SkillEnv
 from csd.skills import SkillSampler
 from csd.timing import StageTimer, untimed
 from train.checkpoint import SIGNATURE_DEFAULTS, read_checkpoint
@@ -98,7 +98,7 @@ class SkillRunner(OnPolicyRunner):
     clock = staticmethod(time.monotonic)  # the wall clock max_minutes is measured by
 
     def __init__(
-        self, env: VecEnv, cfg: TrainConfig, run_dir: Path | None, device: str, skill_sampler: SkillSampler | None = None
+        self, env: SkillEnv, cfg: TrainConfig, run_dir: Path | None, device: str, skill_sampler: SkillSampler | None = None
     ) -> None:
         self.train_config = cfg
         self.skill_sampler = skill_sampler

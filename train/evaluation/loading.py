@@ -10,15 +10,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import torch
-from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from torch import nn
 
 import csd
 from csd.checks import check_device
 from csd.config import TrainConfig
-from csd.env_registry import ANYMAL, build_env
+from csd.env_registry import DEFAULT_KIND, build_env
 from csd.objectives import objective_class, skill_prior
+from csd.skill_env import SkillEnv
 from csd.skills import SkillPrior
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.evaluation.rollouts import SkillWriter
@@ -57,7 +57,7 @@ class LoadedRun:
 
     path: Path | None
     config: TrainConfig
-    env: VecEnv
+    env: SkillEnv
     actor: MLPModel
     encoder: nn.Module
     device: str
@@ -128,7 +128,7 @@ def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
 
 
 def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: int | None, kind: str,
-           settings: dict) -> tuple[TrainConfig, VecEnv, SkillRunner]:
+           settings: dict) -> tuple[TrainConfig, SkillEnv, SkillRunner]:
     """The run's config with ``num_envs`` worlds and episodes of ``episode_length`` steps (defaults: the run's), an
     env of ``kind`` and a runner of untrained networks on it."""
     from train.runner import SkillRunner
@@ -148,7 +148,7 @@ def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: 
     return cfg, env, runner
 
 
-def _loaded(path: Path | None, cfg: TrainConfig, env: VecEnv, runner: SkillRunner, iteration: int) -> LoadedRun:
+def _loaded(path: Path | None, cfg: TrainConfig, env: SkillEnv, runner: SkillRunner, iteration: int) -> LoadedRun:
     runner.alg.eval_mode()
     return LoadedRun(path, cfg, env, runner.alg.get_policy(), runner.alg.encoder, cfg.device, iteration)
 
@@ -168,7 +168,7 @@ def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None 
 def untrained_run(cfg: TrainConfig, device: str = "auto", num_envs: int | None = None,
                   episode_length: int | None = None) -> LoadedRun:
     """:func:`load_run` of a run that has not trained yet: ``cfg``'s ANYmal env and freshly initialised networks."""
-    return _loaded(None, *_build(cfg, device, num_envs, episode_length, ANYMAL, {}), 0)
+    return _loaded(None, *_build(cfg, device, num_envs, episode_length, DEFAULT_KIND, {}), 0)
 
 
 def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: int, steps: int | None,

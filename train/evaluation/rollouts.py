@@ -12,11 +12,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 from tqdm import tqdm
 
 from csd.goal import yaw_of_quat
+from csd.skill_env import SkillEnv
 
 if TYPE_CHECKING:
     from train.evaluation.loading import LoadedRun
@@ -40,7 +40,7 @@ class SkillWriter:
         z.copy_(torch.where(reset_mask[:, None].to(torch.bool), self.z.to(z.dtype), z))
 
 
-def set_skills(env: VecEnv, writer: SkillWriter, z: torch.Tensor) -> TensorDict:
+def set_skills(env: SkillEnv, writer: SkillWriter, z: torch.Tensor) -> TensorDict:
     """Write ``z`` (N, d) into every world's skill and return the re-packed observations."""
     writer.z = z
     env.set_skill_sampler(writer)
