@@ -21,7 +21,6 @@ import contextlib
 import math
 from collections.abc import Callable
 from typing import Any
-from types import SimpleNamespace
 
 import torch
 import warp as wp
@@ -35,7 +34,8 @@ from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
-from kernels.layout import NUM_JOINTS, NUM_LEGS
+from kernels.data import Data, Observations
+from kernels.layout import NUM_JOINTS
 from kernels.model import Model
 
 # The buffers that carry an episode from one step to the next (the rest are rewritten before they are
@@ -85,15 +85,11 @@ class AnymalEnv(SkillEnv):
         W = self.num_envs
         robot = s.robot
 
-        def zeros(shape, dtype=wp.float32):
-            return wp.zeros(shape, dtype=dtype, device=dev)
-
         c = cfg.control
         self.m = m = Model()
         m.q_index, m.qd_index = s.joint_q_index, s.joint_qd_index
         m.q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
         m.base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
-        m.origin_xy = zeros((W, 2))
         m.action_scale, m.kp, m.kd = c.action_scale, c.kp, c.kd
         drive = robot.actuator
         m.saturation_effort, m.effort_limit = drive.saturation_effort, drive.effort_limit
@@ -112,19 +108,10 @@ class AnymalEnv(SkillEnv):
         m.spawn_height, m.spawn_xy_range = cfg.spawn_height, cfg.spawn_xy_range
         m.spawn_yaw_range, m.joint_noise = cfg.spawn_yaw_range, cfg.joint_noise
 
-        # The kernels' buffers by name; their shapes and units are documented by the launchers.
-        self.d = d = SimpleNamespace(
-            joint_q=s.joint_q_2d, joint_qd=s.joint_qd_2d, joint_f=s.joint_f_2d, contact_force=s.contact_force,
-            actions=zeros((W, NUM_JOINTS)), prev_actions=zeros((W, NUM_JOINTS)), q_target=zeros((W, NUM_JOINTS)),
-            tau=zeros((W, NUM_JOINTS)), prev_joint_vel=zeros((W, NUM_JOINTS)), feet_air_time=zeros((W, NUM_LEGS)),
-            projected_gravity=zeros((W, 3)), terms=zeros((W, rewards.NUM_TERMS)), reward=zeros(W),
-            episode_sums=zeros((W, rewards.NUM_TERMS)), episode_length=zeros(W, wp.int32), done=zeros(W),
-            time_out=zeros(W), reset_mask=zeros(W, wp.bool), nonfinite_count=zeros(1, wp.int32),
-            reset_count=zeros(W, wp.int32), spawn_xy=zeros((W, 2)), next_state=zeros((W, obs_k.STATE_DIM)),
-        )
+        self.d = d = Data.around(s.joint_q_2d, s.joint_qd_2d, s.joint_f_2d, s.contact_force)
         # Two observation sets, each with its own skills: a reset's new skill must not reach the
         # TensorDict rsl-rl still holds for the step that ended the episode.
-        self._obs = [obs_k.Observations(W, skill_dim, dev) for _ in range(2)]
+        self._obs = [Observations.zeros(W, skill_dim, dev) for _ in range(2)]
 
         # Torch views, bound once.
         t = wp.to_torch

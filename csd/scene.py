@@ -4,13 +4,15 @@ by MuJoCo Warp.
 Conventions of Newton 1.8 that the rest of csd relies on (checked in ``newton/_src/sim/state.py``,
 ``convert_mj_coords_to_warp_kernel`` and by experiment in ``tests/test_scene.py``):
 
-* ``joint_q`` per world (19): base position [m] of the base *body frame origin* in world, base
-  quaternion (x, y, z, w), then the 12 joint angles [rad] in Newton's order (see ``joint_q_index``).
-* ``joint_qd`` per world (18): the free joint's linear velocity [m/s] is the velocity of the base
-  *centre of mass* expressed in the *world* frame (the free joint's parent frame), then its angular
-  velocity [rad/s] in the *world* frame, then the 12 joint rates [rad/s].
-* ``joint_f`` per world (18): generalized forces with the same layout [N, N·m]; the first six act at
-  the base COM in world frame.
+* ``joint_q`` per world (``JOINT_COORDS``): base position [m] of the base *body frame origin* in world,
+  base quaternion (x, y, z, w), then the joint angles [rad] in Newton's order (see ``joint_q_index``).
+* ``joint_qd`` per world (``JOINT_DOFS``): the free joint's linear velocity [m/s] is the velocity of the
+  base *centre of mass* expressed in the *world* frame (the free joint's parent frame), then its angular
+  velocity [rad/s] in the *world* frame, then the joint rates [rad/s].
+* ``joint_f`` per world (``JOINT_DOFS``): generalized forces with the same layout [N, N·m]; the first six
+  act at the base COM in world frame.
+
+The sizes are ``kernels.layout``'s; :class:`kernels.data.Data` documents these arrays as the kernels read them.
 """
 
 from __future__ import annotations
@@ -27,51 +29,23 @@ import warp as wp
 import newton
 from csd.checks import existing_file
 from csd.config import SceneConfig
+from kernels.contacts import accumulate_overflow, group_normal_force
 from kernels.layout import BASE_GROUP, CONTACT_GROUPS, FOOT_GROUPS, HIP_GROUPS, SHANK_GROUPS, THIGH_GROUPS
 from robots import Robot, get_robot
 
 ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
 
-# MuJoCo Warp's most contacts between one primitive and a plane: a sphere touches at one point, a
-# cylinder at up to four (its rim), a box at the four corners of its lowest face.
 # MuJoCo Warp's buffers that persist between steps (those SolverMuJoCo.reset clears per world).
 _SOLVER_CARRIED = ("qacc_warmstart", "qfrc_applied", "ctrl", "act", "xfrc_applied")
 
+# MuJoCo Warp's most contacts between one primitive and a plane: a sphere touches at one point, a
+# cylinder at up to four (its rim), a box at the four corners of its lowest face.
 _PLANE_CONTACTS = {
     int(newton.GeoType.SPHERE): 1,
     int(newton.GeoType.CAPSULE): 2,
     int(newton.GeoType.CYLINDER): 4,
     int(newton.GeoType.BOX): 4,
 }
-
-
-@wp.kernel
-def _group_normal_force(
-    total_force_in: wp.array[wp.vec3],
-    friction_force_in: wp.array[wp.vec3],
-    group_start_in: wp.array[wp.int32],
-    contact_force_out: wp.array2d[wp.float32],
-):
-    """Net normal contact force [N] per (world, group).
-
-    total_force_in, friction_force_in: (sensor rows,) vec3 [N] world-frame contact force on each
-    sensed shape and its tangential part; rows are sorted by world, then group.
-    group_start_in: (world_count * 17 + 1,) int32, first sensor row of each (world, group).
-    contact_force_out: (world_count, 17) float32 [N].
-    """
-    w, g = wp.tid()
-    k = w * contact_force_out.shape[1] + g
-    acc = float(0.0)
-    for r in range(group_start_in[k], group_start_in[k + 1]):
-        acc += wp.length(total_force_in[r] - friction_force_in[r])
-    contact_force_out[w, g] = acc
-
-
-@wp.kernel
-def _accumulate_overflow(overflow_in: wp.array[wp.int32], kept: wp.int32, seen_out: wp.array[wp.int32]):
-    """seen_out |= overflow_in & kept; (world_count,) int32 bitmasks of SolverMuJoCo.OverflowBits."""
-    w = wp.tid()
-    seen_out[w] = seen_out[w] | (overflow_in[w] & kept)
 
 
 def default_scene_usd(robot: str) -> Path:
@@ -106,12 +80,11 @@ class Scene:
     Arrays (all allocated once; the views below alias ``state`` / ``control`` and stay valid for the
     Scene's life, which CUDA graph capture relies on):
 
-    * ``joint_q_2d`` (world_count, 19), ``joint_qd_2d`` (world_count, 18) of ``state``;
-      ``joint_f_2d`` (world_count, 18) of ``control``. See the module docstring for the layout
-      and frames (free-joint linear velocity = base COM velocity in world frame, angular in world).
-    * ``joint_q_index`` / ``joint_qd_index``: (12,) int32, column of each canonical joint
+    * ``joint_q_2d``, ``joint_qd_2d`` of ``state`` and ``joint_f_2d`` of ``control``: per-world 2-D views (the
+      module docstring gives their layout and frames).
+    * ``joint_q_index`` / ``joint_qd_index``: (NUM_JOINTS,) int32, column of each canonical joint
       (LF, RF, LH, RH × HAA, HFE, KFE) in a ``joint_q`` / ``joint_qd`` row.
-    * ``contact_force`` (world_count, 17) float32 [N], filled by :meth:`update_contacts`.
+    * ``contact_force`` (world_count, CONTACT_GROUPS) float32 [N], filled by :meth:`update_contacts`.
 
     Body ids (``base_body``, ``hip_bodies``, ``thigh_bodies``, ``shank_bodies``, canonical leg
     order) are local to one world; world ``w``'s id is ``w * bodies_per_world + id``.
@@ -281,10 +254,7 @@ class Scene:
     def step(self, dt: float) -> None:
         """One physics substep in place: ``state`` ← step(``state``, ``control``)."""
         self.solver.step(self.state, self.state, self.control, self.contacts, dt, observables=self.observables)
-        wp.launch(
-            _accumulate_overflow, dim=self.world_count, inputs=[self.observables.overflow, self._capacity_bits],
-            outputs=[self._overflow_seen], device=self.device,
-        )
+        accumulate_overflow(self.observables.overflow, self._capacity_bits, self._overflow_seen)
 
     @property
     def solver_iterations(self) -> wp.array:
@@ -296,13 +266,8 @@ class Scene:
     def update_contacts(self) -> None:
         """Fill ``contact_force`` from the contacts of the last :meth:`step` (no host sync on CUDA)."""
         self._sensor.update(None, self.contacts, observables=self.observables)
-        wp.launch(
-            _group_normal_force,
-            dim=(self.world_count, CONTACT_GROUPS),
-            inputs=[self._sensor.total_force, self._sensor.total_force_friction, self._group_start],
-            outputs=[self.contact_force],
-            device=self.device,
-        )
+        group_normal_force(self._sensor.total_force, self._sensor.total_force_friction, self._group_start,
+                           self.contact_force)
 
     def reset_worlds(self, world_mask: wp.array) -> None:
         """Make the masked worlds consistent after their ``joint_q`` / ``joint_qd`` were written:

@@ -7,9 +7,11 @@ launcher can be captured in a CUDA graph.
 
 * :mod:`kernels.layout` — joint count and contact groups, defined once.
 * :mod:`kernels.model` — the run's constants and the launch that binds buffers by name.
+* :mod:`kernels.data` — the buffers the kernels bind, each with its shape, dtype and units.
 * :mod:`kernels.pd` — actions → joint targets, joint-space PD torques.
 * :mod:`kernels.observations` — named observation layouts and their packing.
 * :mod:`kernels.rewards` — the named extrinsic reward terms.
 * :mod:`kernels.terminations` — time-outs, base contact and non-finite worlds.
 * :mod:`kernels.reset` — masked, seeded reset of the worlds that are done.
+* :mod:`kernels.contacts` — the scene's contact force per contact group and its solver overflow bits.
 """

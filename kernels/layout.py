@@ -10,6 +10,10 @@ import warp as wp
 
 NUM_LEGS = wp.constant(4)
 NUM_JOINTS = wp.constant(12)
+JOINT_COORDS = wp.constant(7 + NUM_JOINTS)
+"""Newton's ``joint_q`` columns of one world: the free joint's position (3) and quaternion (4), then the joints."""
+JOINT_DOFS = wp.constant(6 + NUM_JOINTS)
+"""Newton's ``joint_qd`` / ``joint_f`` columns of one world: the free joint's linear and angular parts, then the joints."""
 
 BASE_GROUP = wp.constant(0)
 HIP_GROUP0 = wp.constant(1)

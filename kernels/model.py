@@ -4,7 +4,8 @@ A kernel of this package takes ``m: Model`` first, then per-world buffers named 
 ``<field>_inout`` and ``<field>_out``, in that order. :func:`launch` takes each from the attribute
 ``<field>`` of the one source that has it (the env's buffers, an observation set), so an argument list
 is written once, in the kernel's signature, and two buffers can never be passed swapped. The shapes,
-dtypes and units of the buffers are listed by each launcher's docstring under ``Buffers:``.
+dtypes and units of the buffers are those of the same-named fields of :class:`kernels.data.Data` and
+:class:`kernels.data.Observations`.
 """
 
 import warp as wp
@@ -17,7 +18,6 @@ class Model:
     q_index / qd_index: (12,) int32, column of canonical joint j in a ``joint_q`` / ``joint_qd`` row.
     q_nom: (12,) float32 [rad], nominal joint angles, canonical order.
     base_com: [m] base COM in the base body frame.
-    origin_xy: (world_count, 2) float32 [m], each world's origin in the world frame.
     action_scale [rad per unit action], kp [N·m/rad], kd [N·m·s/rad]: the PD loop; saturation_effort [N·m],
     effort_limit [N·m], motor_velocity_limit [rad/s] (inf: an ideal drive, clipped at ±effort_limit only):
     the drive's torque–speed curve.
@@ -37,7 +37,6 @@ class Model:
     qd_index: wp.array(dtype=wp.int32)
     q_nom: wp.array(dtype=wp.float32)
     base_com: wp.vec3
-    origin_xy: wp.array2d(dtype=wp.float32)
     action_scale: wp.float32
     kp: wp.float32
     kd: wp.float32

@@ -16,9 +16,10 @@ frames, which is what the USD importer and ``add_joint_free`` build):
 
 Observations use :func:`base_velocity_in_base_frame`: the velocity of the base frame *origin*
 and the angular velocity, both in the base frame. Joint positions are relative to the nominal
-pose, the quaternion is sign-canonicalised to w ≥ 0, ``base_pos`` is relative to the world's
-origin (x, y, 0) so that world spacing never leaks into φ, ``base_height`` is the base origin's
-world z (flat ground), ``feet_contact`` is 1 where a foot sphere's force exceeds the threshold.
+pose, the quaternion is sign-canonicalised to w ≥ 0, ``base_pos`` is the base origin in the
+world frame (every world shares the origin: worlds do not collide with one another, so none is
+spaced out), ``base_height`` is the base origin's world z (flat ground), ``feet_contact`` is 1
+where a foot sphere's force exceeds the threshold.
 
 Two launchers: :func:`pack_state` (``state`` and projected gravity of the post-physics,
 pre-reset s', for the encoder transition and the rewards) and :func:`pack_observations`
@@ -92,20 +93,6 @@ _S_JPOS = wp.constant(_S["joint_pos"].start)
 _S_JVEL = wp.constant(_S["joint_vel"].start)
 
 
-class Observations:
-    """One set of observation buffers of ``world_count`` rows: ``policy`` (POLICY_DIM + d), ``critic``
-    (CRITIC_DIM + d), ``state`` (STATE_DIM) and the skill ``skill`` (d), all float32."""
-
-    def __init__(self, world_count: int, skill_dim: int, device) -> None:
-        def zeros(width: int) -> wp.array:
-            return wp.zeros((world_count, width), dtype=wp.float32, device=device)
-
-        self.policy = zeros(POLICY_DIM + skill_dim)
-        self.critic = zeros(CRITIC_DIM + skill_dim)
-        self.state = zeros(STATE_DIM)
-        self.skill = zeros(skill_dim)
-
-
 @wp.func
 def base_velocity_in_base_frame(rot: wp.quat, v_com_world: wp.vec3, omega_world: wp.vec3, base_com: wp.vec3):
     """Base twist in the base frame from Newton's free-joint velocities.
@@ -151,9 +138,8 @@ def _write_state(
     state: wp.array2d(dtype=wp.float32),
     projected_gravity: wp.array2d(dtype=wp.float32),
 ):
-    state[w, _S_POS + 0] = joint_q[w, 0] - m.origin_xy[w, 0]
-    state[w, _S_POS + 1] = joint_q[w, 1] - m.origin_xy[w, 1]
-    state[w, _S_POS + 2] = joint_q[w, 2]
+    for k in range(3):
+        state[w, _S_POS + k] = joint_q[w, k]
     for k in range(3):
         state[w, _S_LIN + k] = v_b[k]
         state[w, _S_ANG + k] = omega_b[k]
@@ -187,13 +173,8 @@ def pack_state(m: Model, d) -> None:
 
     Args:
         m: the run's constants.
-        d: the buffers below, as attributes.
-
-    Buffers:
-        joint_q: (world_count, 19) float32, Newton joint coordinates [m, -, rad].
-        joint_qd: (world_count, 18) float32, Newton joint velocities [m/s, rad/s] (see module doc).
-        next_state: out, (world_count, STATE_DIM) float32, ``STATE_FIELDS``.
-        projected_gravity: out, (world_count, 3) float32 [-], unit gravity direction in the base frame.
+        d: the env's :class:`kernels.data.Data` (reads ``joint_q``, ``joint_qd``; writes ``next_state``,
+            ``projected_gravity``).
     """
     if d.next_state.shape[1] != STATE_DIM:
         raise ValueError(f"state buffer must be (·, {STATE_DIM}), got {d.next_state.shape}")
@@ -246,24 +227,14 @@ def _pack_observations(
         critic_out[w, CRITIC_DIM + k] = skill_in[w, k]
 
 
-def pack_observations(m: Model, d, obs: Observations) -> None:
+def pack_observations(m: Model, d, obs) -> None:
     """Fill one observation set and the projected gravity the rewards use.
 
     Args:
         m: the run's constants.
-        d: the env's buffers below, as attributes.
-        obs: the observation set to fill (``skill`` read, the others written).
-
-    Buffers:
-        joint_q: (world_count, 19) float32, Newton joint coordinates [m, -, rad].
-        joint_qd: (world_count, 18) float32, Newton joint velocities [m/s, rad/s] (see module doc).
-        actions: (world_count, 12) float32 [-], the actions applied this step.
-        contact_force: (world_count, 17) float32 [N], contact-group forces.
-        skill: (world_count, d) float32 [-], the skill z.
-        policy: out, (world_count, POLICY_DIM + d) float32, ``POLICY_FIELDS`` then z.
-        critic: out, (world_count, CRITIC_DIM + d) float32, ``CRITIC_FIELDS`` then z.
-        state: out, (world_count, STATE_DIM) float32, ``STATE_FIELDS``.
-        projected_gravity: out, (world_count, 3) float32 [-], unit gravity direction in the base frame.
+        d: the env's :class:`kernels.data.Data` (reads ``joint_q``, ``joint_qd``, ``actions``, ``contact_force``;
+            writes ``projected_gravity``).
+        obs: the :class:`kernels.data.Observations` to fill (``skill`` read, the others written).
     """
     k = obs.skill.shape[1]
     if obs.policy.shape[1] != POLICY_DIM + k or obs.critic.shape[1] != CRITIC_DIM + k or obs.state.shape[1] != STATE_DIM:

@@ -26,11 +26,7 @@ def action_to_target(m: Model, d) -> None:
 
     Args:
         m: the run's constants.
-        d: the buffers below, as attributes.
-
-    Buffers:
-        actions: (world_count, 12) float32 [-], policy actions, canonical joint order.
-        q_target: out, (world_count, 12) float32 [rad], canonical order.
+        d: the env's :class:`kernels.data.Data` (reads ``actions``; writes ``q_target``).
     """
     launch(_action_to_target, d.actions.shape[0], m, d)
 
@@ -73,14 +69,7 @@ def pd_torques(m: Model, d) -> None:
 
     Args:
         m: the run's constants.
-        d: the buffers below, as attributes.
-
-    Buffers:
-        joint_q: (world_count, 19) float32, Newton joint coordinates (base pose, then joints [rad]).
-        joint_qd: (world_count, 18) float32, Newton joint velocities (free joint, then joints [rad/s]).
-        q_target: (world_count, 12) float32 [rad], canonical order.
-        joint_f: out, (world_count, 18) float32 [N, N·m], the 12 joint columns get τ, all other
-            columns (the free joint) 0.
-        tau: out, (world_count, 12) float32 [N·m], τ in canonical order (for the energy reward).
+        d: the env's :class:`kernels.data.Data` (reads ``joint_q``, ``joint_qd``, ``q_target``; writes ``joint_f``,
+            τ in the joint columns and 0 in the free joint's, and ``tau``, τ for the energy reward).
     """
     launch(_pd_torques, d.joint_q.shape[0], m, d)

@@ -37,8 +37,8 @@ def _reset_worlds(
     reset_count_inout[w] = k + 1
     rng = wp.rand_init(m.seed, w + joint_q_out.shape[0] * k)
 
-    x = m.origin_xy[w, 0] + wp.randf(rng, -m.spawn_xy_range, m.spawn_xy_range)
-    y = m.origin_xy[w, 1] + wp.randf(rng, -m.spawn_xy_range, m.spawn_xy_range)
+    x = wp.randf(rng, -m.spawn_xy_range, m.spawn_xy_range)
+    y = wp.randf(rng, -m.spawn_xy_range, m.spawn_xy_range)
     half_yaw = 0.5 * wp.randf(rng, -m.spawn_yaw_range, m.spawn_yaw_range)
     joint_q_out[w, 0] = x
     joint_q_out[w, 1] = y
@@ -66,26 +66,14 @@ def _reset_worlds(
 def reset_worlds(m: Model, d) -> None:
     """Respawn the masked worlds; every other world's buffers are left untouched.
 
-    A reset world gets base position (origin + U(±spawn_xy_range)², spawn_height), a yaw
+    A reset world gets base position (U(±spawn_xy_range)², spawn_height), a yaw
     U(±spawn_yaw_range) about world z (so w ≥ 0 for a range ≤ π), joints q_nom + U(±joint_noise),
     zero velocities, and zeroed episode bookkeeping.
 
     Args:
         m: the run's constants.
-        d: the buffers below, as attributes.
-
-    Buffers:
-        reset_mask: (world_count,) bool, worlds to reset.
-        reset_count: in/out, (world_count,) int32, resets so far of each world (selects its
-            random stream); start at 0.
-        joint_q: out, (world_count, 19) float32, Newton joint coordinates [m, -, rad].
-        joint_qd: out, (world_count, 18) float32 [m/s, rad/s], zeroed.
-        episode_length: out, (world_count,) int32 [policy steps], zeroed.
-        actions: out, (world_count, 12) float32 [-], zeroed.
-        prev_actions: out, (world_count, 12) float32 [-], zeroed.
-        prev_joint_vel: out, (world_count, 12) float32 [rad/s], zeroed.
-        feet_air_time: out, (world_count, 4) float32 [s], zeroed.
-        episode_sums: out, (world_count, n_terms) float32 [-], zeroed.
-        spawn_xy: out, (world_count, 2) float32 [m], the spawn base xy (world frame).
+        d: the env's :class:`kernels.data.Data` (reads ``reset_mask``; advances ``reset_count``, which starts at
+            0; writes ``joint_q``, ``spawn_xy`` and zeroes ``joint_qd``, ``episode_length``, ``actions``,
+            ``prev_actions``, ``prev_joint_vel``, ``feet_air_time``, ``episode_sums`` of the masked worlds).
     """
     launch(_reset_worlds, d.joint_q.shape[0], m, d)

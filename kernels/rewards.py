@@ -168,21 +168,9 @@ def compute_rewards(m: Model, d) -> None:
 
     Args:
         m: the run's constants (``m.weights`` one entry per ``TERMS``).
-        d: the buffers below, as attributes.
-
-    Buffers:
-        joint_q: (world_count, 19) float32, Newton joint coordinates [m, -, rad].
-        joint_qd: (world_count, 18) float32, Newton joint velocities [m/s, rad/s].
-        actions: (world_count, 12) float32 [-], this step's actions.
-        tau: (world_count, 12) float32 [N·m], the last PD substep's torques, canonical order.
-        projected_gravity: (world_count, 3) float32 [-], gravity direction in the base frame.
-        contact_force: (world_count, 17) float32 [N], contact-group forces.
-        feet_air_time: in/out, (world_count, 4) float32 [s], time each foot has been off the ground.
-        prev_actions: in/out, (world_count, 12) float32 [-], a_{t−1}; left holding a_t.
-        prev_joint_vel: in/out, (world_count, 12) float32 [rad/s], q̇_{t−1}; left holding q̇_t.
-        episode_sums: in/out, (world_count, NUM_TERMS) float32 [-], += ``terms``.
-        terms: out, (world_count, NUM_TERMS) float32 [-], each term weighted, ``TERMS`` order.
-        reward: out, (world_count,) float32 [-], sum of ``terms``.
+        d: the env's :class:`kernels.data.Data` (reads ``joint_q``, ``joint_qd``, ``actions``, ``tau``,
+            ``projected_gravity``, ``contact_force``; advances ``feet_air_time``, ``prev_actions``, ``prev_joint_vel``,
+            ``episode_sums``; writes ``terms``, ``reward``).
     """
     if m.weights.shape[0] != NUM_TERMS:
         raise ValueError(f"weights must have {NUM_TERMS} entries (one per TERMS), got {m.weights.shape[0]}")

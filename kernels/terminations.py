@@ -57,17 +57,8 @@ def compute_terminations(m: Model, d) -> None:
 
     Args:
         m: the run's constants.
-        d: the buffers below, as attributes.
-
-    Buffers:
-        joint_q: (world_count, 19) float32, Newton joint coordinates [m, -, rad].
-        joint_qd: (world_count, 18) float32, Newton joint velocities [m/s, rad/s].
-        contact_force: (world_count, 17) float32 [N], contact-group forces.
-        episode_length: in/out, (world_count,) int32 [policy steps], incremented.
-        nonfinite_count: in/out, (1,) int32, += the number of worlds with a non-finite
-            ``joint_q`` or ``joint_qd`` entry (they terminate).
-        done: out, (world_count,) float32, 1 where the episode ended (terminated or timed out).
-        time_out: out, (world_count,) float32, 1 where it timed out without terminating.
-        reset_mask: out, (world_count,) bool, ``done`` as a mask for the reset kernel.
+        d: the env's :class:`kernels.data.Data` (reads ``joint_q``, ``joint_qd``, ``contact_force``; increments
+            ``episode_length``; adds the worlds that went non-finite, which terminate, to ``nonfinite_count``;
+            writes ``done``, ``time_out``, ``reset_mask``).
     """
     launch(_compute_terminations, d.joint_q.shape[0], m, d)

@@ -1,11 +1,12 @@
 """A small AST lint of kernels/: the conventions the env and the profiler rely on.
 
-* a kernels module imports only warp and the kernels package;
+* a kernels module imports only warp, dataclasses and the kernels package;
 * every ``@wp.kernel`` is private and launched by exactly one public host function of its module;
-* a kernel takes the run's constants ``m: Model`` first, then buffers named ``<field>_in``,
-  ``<field>_inout``, ``<field>_out``, inputs before outputs (``kernels.model.launch`` binds them by name);
-* every public launcher documents each of its arguments under ``Args:`` and each buffer its kernel
-  binds (shape, dtype, units) under ``Buffers:``.
+* a kernel takes buffers named ``<field>_in``, ``<field>_inout``, ``<field>_out``, inputs before outputs;
+  one that ``kernels.model.launch`` binds by name takes the run's constants ``m: Model`` first, and each of
+  its buffers is a field of ``kernels/data.py``'s ``Data`` or ``Observations``;
+* every field there states its shape and SI units (``(world_count, ...)``, ``[...]``) in its docstring, once;
+* every public launcher documents each of its arguments under ``Args:``.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from pathlib import Path
 import pytest
 
 KERNELS = sorted((Path(__file__).resolve().parent.parent / "kernels").glob("*.py"))
-ALLOWED_IMPORTS = {"warp", "__future__", "kernels"}
+DATA = Path(__file__).resolve().parent.parent / "kernels" / "data.py"
+BUFFER_CLASSES = ("Data", "Observations")
+ALLOWED_IMPORTS = {"warp", "__future__", "dataclasses", "kernels"}
 SUFFIXES = ("_inout", "_in", "_out")
 
 
@@ -24,12 +27,30 @@ def _is_kernel(fn: ast.FunctionDef) -> bool:
     return any(ast.unparse(d) == "wp.kernel" for d in fn.decorator_list)
 
 
-def _launched(fn: ast.FunctionDef) -> set[str]:
+def _launched(fn: ast.FunctionDef, how: tuple[str, ...] = ("wp.launch", "launch")) -> set[str]:
     names = set()
     for node in ast.walk(fn):
-        if isinstance(node, ast.Call) and ast.unparse(node.func) in ("wp.launch", "launch") and node.args:
+        if isinstance(node, ast.Call) and ast.unparse(node.func) in how and node.args:
             names.add(ast.unparse(node.args[0]))
     return names
+
+
+def buffer_fields(source: str) -> dict[str, str]:
+    """The docstring of each field of the buffer classes in ``source`` (kernels/data.py)."""
+    fields = {}
+    for cls in ast.parse(source).body:
+        if isinstance(cls, ast.ClassDef) and cls.name in BUFFER_CLASSES:
+            for field, doc in zip(cls.body, cls.body[1:] + [None]):
+                if isinstance(field, ast.AnnAssign):
+                    documented = isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant)
+                    fields[field.target.id] = doc.value.value if documented else ""
+    return fields
+
+
+def check_fields(fields: dict[str, str]) -> None:
+    """Assert that every buffer field states its shape and units."""
+    for name, doc in fields.items():
+        assert doc.startswith("(") and "[" in doc, f"data.py: field {name} does not state its shape and units first"
 
 
 def _field(arg: str) -> str | None:
@@ -37,8 +58,8 @@ def _field(arg: str) -> str | None:
     return arg[: -len(suffix)] if suffix else None
 
 
-def check(source: str, name: str = "probe.py") -> None:
-    """Assert the conventions above of one kernels module's source."""
+def check(source: str, name: str, fields: dict[str, str]) -> None:
+    """Assert the conventions above of one kernels module's source; ``fields``: :func:`buffer_fields`."""
     tree = ast.parse(source)
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -54,33 +75,43 @@ def check(source: str, name: str = "probe.py") -> None:
         assert k.name.startswith("_"), f"{name}: kernel {k.name} must be private (launch it from a host function)"
         launchers = [f.name for f in public if k.name in _launched(f)]
         assert len(launchers) == 1, f"{name}: kernel {k.name} is launched by {launchers or 'no public function'}"
+        by_name = any(k.name in _launched(f, ("launch",)) for f in public)
         args = [a.arg for a in k.args.args]
-        assert args[:1] == ["m"] and ast.unparse(k.args.args[0].annotation) == "Model", (
-            f"{name}: {k.name} must take m: Model first")
-        unnamed = [a for a in args[1:] if _field(a) is None]
+        if by_name:
+            assert args[:1] == ["m"] and ast.unparse(k.args.args[0].annotation) == "Model", (
+                f"{name}: {k.name} must take m: Model first")
+        buffers = args[1:] if args[:1] == ["m"] else args
+        unnamed = [a for a in buffers if _field(a) is None]
         assert not unnamed, f"{name}: {k.name} has buffers not named <field>_in/_inout/_out: {unnamed}"
-        outs = [i for i, a in enumerate(args) if a.endswith("_out")]
-        ins = [i for i, a in enumerate(args[1:], 1) if not a.endswith("_out")]
+        outs = [i for i, a in enumerate(buffers) if a.endswith("_out")]
+        ins = [i for i, a in enumerate(buffers) if not a.endswith("_out")]
         if outs and ins:
             assert max(ins) < min(outs), f"{name}: {k.name} takes an output before an input: {args}"
+        if by_name:
+            unknown = [a for a in buffers if _field(a) not in fields]
+            assert not unknown, f"{name}: {k.name} binds buffers that kernels/data.py does not hold: {unknown}"
 
     for f in public:
-        launched = [kernels[k] for k in _launched(f) if k in kernels]
-        if not launched:
+        if not any(k in kernels for k in _launched(f)):
             continue
         doc = ast.get_docstring(f) or ""
-        assert "Args:" in doc and "Buffers:" in doc, f"{name}: launcher {f.name} has no Args or Buffers section"
-        args, buffers = doc.split("Args:", 1)[1].split("Buffers:", 1)
+        assert "Args:" in doc, f"{name}: launcher {f.name} has no Args section"
+        args = doc.split("Args:", 1)[1]
         for a in f.args.args:
             assert f"{a.arg}:" in args, f"{name}: launcher {f.name} does not document {a.arg!r}"
-        for k in launched:
-            for a in k.args.args[1:]:
-                assert f"{_field(a.arg)}:" in buffers, f"{name}: launcher {f.name} does not document buffer {a.arg!r}"
 
 
 @pytest.mark.parametrize("path", KERNELS, ids=lambda p: p.name)
 def test_kernel_module_conventions(path: Path):
-    check(path.read_text(), path.name)
+    check(path.read_text(), path.name, buffer_fields(DATA.read_text()))
+
+
+def test_every_buffer_field_states_its_shape_and_units():
+    fields = buffer_fields(DATA.read_text())
+    assert {"joint_q", "next_state", "policy", "skill"} <= set(fields)
+    check_fields(fields)
+    with pytest.raises(AssertionError, match="field tau does not state"):
+        check_fields(fields | {"tau": "The torques."})
 
 
 _GOOD = '''
@@ -97,13 +128,10 @@ def k(m, d):
     Args:
         m: constants.
         d: buffers.
-
-    Buffers:
-        x: (n,) float32 [m].
-        y: out, (n,) float32 [m].
     """
     launch(_k, 1, m, d)
 '''
+_FIELDS = {"x": "(n,) float32 [m].", "y": "(n,) float32 [m]."}
 
 
 @pytest.mark.parametrize("change, message", [
@@ -112,15 +140,20 @@ def k(m, d):
     (("x_in: wp.array(dtype=float), y_out: wp.array(dtype=float)",
       "y_out: wp.array(dtype=float), x_in: wp.array(dtype=float)"), "output before an input"),
     (("x_in:", "x:"), "not named"),
-    (("        y: out", "        z: out"), "does not document buffer 'y_out'"),
+    (("y_out: wp.array(dtype=float)):", "w_out: wp.array(dtype=float)):"), "kernels/data.py does not hold: \\['w_out'\\]"),
     (("        d: buffers.", ""), "does not document 'd'"),
     (("launch(_k, 1, m, d)", "pass"), "launched by no public function"),
 ])
 def test_the_lint_fails_on_a_broken_convention(change, message):
-    check(_GOOD)
+    check(_GOOD, "probe.py", _FIELDS)
     with pytest.raises(AssertionError, match=message):
-        check(_GOOD.replace(*change))
+        check(_GOOD.replace(*change), "probe.py", _FIELDS)
+
+
+def test_a_kernel_launched_with_its_own_arrays_needs_no_model():
+    direct = _GOOD.replace("launch(_k, 1, m, d)", "wp.launch(_k, 1, inputs=[m, d])")
+    check(direct.replace("def _k(m: Model, x_in", "def _k(x_in"), "probe.py", {})
 
 
 def test_the_lint_sees_every_kernel_module():
-    assert {p.stem for p in KERNELS} >= {"pd", "observations", "rewards", "terminations", "reset"}
+    assert {p.stem for p in KERNELS} >= {"pd", "observations", "rewards", "terminations", "reset", "contacts"}

@@ -1,11 +1,13 @@
 """Observation packing against plain numpy quaternion maths."""
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import warp as wp
 
+from kernels.data import Observations
 from kernels.model import Model
 from kernels.observations import (
     CRITIC_DIM,
@@ -14,7 +16,6 @@ from kernels.observations import (
     POLICY_FIELDS,
     STATE_DIM,
     STATE_FIELDS,
-    Observations,
     pack_observations,
     pack_state,
     slices,
@@ -65,16 +66,15 @@ def test_pack_observations_matches_numpy() -> None:
     actions = rng.normal(size=(W, 12)).astype(np.float32)
     threshold = 1.0
     contact = rng.uniform(0.0, 2.0, size=(W, 17)).astype(np.float32)
-    origin = rng.normal(size=(W, 2)).astype(np.float32)
     skill = rng.normal(size=(W, D)).astype(np.float32)
 
     a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
     m = Model()
-    m.q_index, m.qd_index, m.q_nom, m.origin_xy = a(q_index), a(qd_index), a(q_nom), a(origin)
+    m.q_index, m.qd_index, m.q_nom = a(q_index), a(qd_index), a(q_nom)
     m.base_com, m.contact_threshold = wp.vec3(*base_com), threshold
     d = SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), actions=a(actions), contact_force=a(contact),
                         projected_gravity=wp.zeros((W, 3), dtype=wp.float32, device=DEVICE))
-    obs = Observations(W, D, DEVICE)
+    obs = Observations.zeros(W, D, DEVICE)
     obs.skill.assign(skill)
     pack_observations(m, d, obs)
     policy, critic, state, gravity = obs.policy, obs.critic, obs.state, d.projected_gravity
@@ -105,7 +105,7 @@ def test_pack_observations_matches_numpy() -> None:
         "base_height": joint_q[:, 2:3],
         "feet_contact": feet,
         "skill": skill,
-        "base_pos": np.concatenate([joint_q[:, 0:2] - origin, joint_q[:, 2:3]], axis=1),
+        "base_pos": joint_q[:, 0:3],
     }
     for buf, fields in (
         (policy, POLICY_FIELDS + (("skill", D),)),
@@ -126,8 +126,7 @@ def test_pack_observations_matches_numpy() -> None:
 
 def test_pack_observations_rejects_wrong_widths() -> None:
     z = lambda *s: wp.zeros(s, dtype=wp.float32, device=DEVICE)  # noqa: E731
-    obs = Observations(W, D, DEVICE)
-    obs.policy = z(W, POLICY_DIM)
+    obs = dataclasses.replace(Observations.zeros(W, D, DEVICE), policy=z(W, POLICY_DIM))
     d = SimpleNamespace(joint_q=z(W, 19), joint_qd=z(W, 18), actions=z(W, 12), contact_force=z(W, 17),
                         projected_gravity=z(W, 3))
     with pytest.raises(ValueError, match="observation buffers"):
@@ -136,7 +135,7 @@ def test_pack_observations_rejects_wrong_widths() -> None:
 
 def test_a_buffer_is_taken_from_the_one_source_that_has_it() -> None:
     z = lambda *s: wp.zeros(s, dtype=wp.float32, device=DEVICE)  # noqa: E731
-    obs = Observations(W, D, DEVICE)
+    obs = Observations.zeros(W, D, DEVICE)
     d = SimpleNamespace(joint_q=z(W, 19), joint_qd=z(W, 18), actions=z(W, 12), projected_gravity=z(W, 3))
     with pytest.raises(ValueError, match="0 of the given sources hold 'contact_force'"):
         pack_observations(Model(), d, obs)

@@ -31,9 +31,9 @@ class Buffers:
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: v.numpy().copy() for k, v in vars(self).items()}
 
-    def reset(self, mask: np.ndarray, q_index: np.ndarray, q_nom: np.ndarray, origin: np.ndarray, seed: int) -> None:
+    def reset(self, mask: np.ndarray, q_index: np.ndarray, q_nom: np.ndarray, seed: int) -> None:
         m = Model()
-        m.q_index, m.q_nom, m.origin_xy = (wp.array(x, device=DEVICE) for x in (q_index, q_nom, origin))
+        m.q_index, m.q_nom = (wp.array(x, device=DEVICE) for x in (q_index, q_nom))
         m.seed, m.spawn_height, m.spawn_xy_range, m.spawn_yaw_range, m.joint_noise = seed, HEIGHT, XY_RANGE, YAW_RANGE, NOISE
         reset_worlds(m, SimpleNamespace(reset_mask=wp.array(mask, dtype=wp.bool, device=DEVICE), **vars(self)))
 
@@ -42,12 +42,11 @@ def _setup(seed: int = 8):
     rng = np.random.default_rng(seed)
     q_index = (7 + rng.permutation(12)).astype(np.int32)
     q_nom = rng.uniform(-1, 1, 12).astype(np.float32)
-    origin = rng.normal(scale=10.0, size=(W, 2)).astype(np.float32)
-    return rng, q_index, q_nom, origin
+    return rng, q_index, q_nom
 
 
 def test_only_masked_worlds_change() -> None:
-    rng, q_index, q_nom, origin = _setup()
+    rng, q_index, q_nom = _setup()
     mask = np.array([1, 0, 1, 0, 0, 1, 1], bool)
     # A diverged world resets like any other.
     buf = Buffers(rng)
@@ -55,7 +54,7 @@ def test_only_masked_worlds_change() -> None:
     nan_q[6, :] = np.nan
     buf.joint_q.assign(nan_q)
     before = buf.arrays()
-    buf.reset(mask, q_index, q_nom, origin, seed=0)
+    buf.reset(mask, q_index, q_nom, seed=0)
     after = buf.arrays()
     for name in before:
         np.testing.assert_array_equal(after[name][~mask], before[name][~mask], err_msg=name)
@@ -65,7 +64,7 @@ def test_only_masked_worlds_change() -> None:
     assert np.all(np.isfinite(q))
     np.testing.assert_array_equal(q[:, 2], np.float32(HEIGHT))
     np.testing.assert_array_equal(after["spawn_xy"][mask], q[:, 0:2])
-    assert np.all(np.abs(q[:, 0:2] - origin[mask]) <= XY_RANGE + 1e-5)
+    assert np.all(np.abs(q[:, 0:2]) <= XY_RANGE + 1e-5)
     np.testing.assert_allclose(np.linalg.norm(q[:, 3:7], axis=1), 1.0, rtol=1e-6)
     np.testing.assert_array_equal(q[:, 3:5], 0.0)
     assert np.all(q[:, 6] >= 0)
@@ -78,22 +77,22 @@ def test_only_masked_worlds_change() -> None:
 
 
 def test_deterministic_per_seed_and_counter() -> None:
-    rng, q_index, q_nom, origin = _setup()
+    rng, q_index, q_nom = _setup()
     mask = np.ones(W, bool)
     a, b, c = Buffers(rng), Buffers(rng), Buffers(rng)
-    a.reset(mask, q_index, q_nom, origin, seed=1)
-    b.reset(mask, q_index, q_nom, origin, seed=1)
-    c.reset(mask, q_index, q_nom, origin, seed=2)
+    a.reset(mask, q_index, q_nom, seed=1)
+    b.reset(mask, q_index, q_nom, seed=1)
+    c.reset(mask, q_index, q_nom, seed=2)
     first = a.joint_q.numpy().copy()  # on the CPU numpy() aliases the warp buffer
     np.testing.assert_array_equal(first, b.joint_q.numpy())
     assert not np.allclose(first, c.joint_q.numpy())
     # The next reset of a world draws a fresh sample; worlds differ from each other.
-    a.reset(mask, q_index, q_nom, origin, seed=1)
-    assert not np.allclose(first[:, 0:2] - origin, a.joint_q.numpy()[:, 0:2] - origin)
+    a.reset(mask, q_index, q_nom, seed=1)
+    assert not np.allclose(first[:, 0:2], a.joint_q.numpy()[:, 0:2])
     assert len(np.unique(first[:, 6])) == W
     # A world's stream depends only on its own resets, not on which other worlds reset.
     d = Buffers(rng)
     only_3 = np.zeros(W, bool)
     only_3[3] = True
-    d.reset(only_3, q_index, q_nom, origin, seed=1)
+    d.reset(only_3, q_index, q_nom, seed=1)
     np.testing.assert_array_equal(d.joint_q.numpy()[3], first[3])
