@@ -10,6 +10,9 @@
   (``sample_latents`` in nv-tlabs/ASE).
 * ``normal``: z ~ N(0, I), LSD's continuous skills (``np.random.randn`` options in seohongpark/LSD).
 * ``categorical``: one of K skills, uniformly, as a one-hot row of width K (CASSI, DOMiNiC).
+
+Two skill hooks: :class:`SkillSampler` draws from a prior (training), :class:`SkillWriter` writes the skills
+it is given (evaluation).
 """
 
 from __future__ import annotations
@@ -123,3 +126,18 @@ class SkillSampler:
 
     def load_state_dict(self, state: dict) -> None:
         self.generator.set_state(state["generator"])
+
+
+class SkillWriter:
+    """Skill hook that writes the skills it holds (``self.z``, (N, d)) into the env's z for the masked worlds.
+
+    Installing it with ``env.set_skill_sampler`` writes all worlds and re-packs the observations at once,
+    which is how an evaluation sets z every step without resetting a world; worlds that reset
+    mid-rollout get the same skills again.
+    """
+
+    def __init__(self, z: torch.Tensor) -> None:
+        self.z = z
+
+    def __call__(self, reset_mask: torch.Tensor, z: torch.Tensor) -> None:
+        z.copy_(torch.where(reset_mask[:, None].to(torch.bool), self.z.to(z.dtype), z))

@@ -22,8 +22,8 @@ from train.evaluation.coverage import evaluate_coverage
 from train.evaluation.goal import GOAL_MIN_DISTANCE, goal_skill_fn, random_goal_sets, read_goals
 from train.evaluation.loading import CPU_MAX_WORLDS, load_run
 from train.evaluation.rollouts import rollout
+from train.run_dir import ITERATION_TAG, TIME_TAGS
 from train.runner import train
-from train.skill_runner import ITERATION_TAG, TIME_TAGS
 
 EPISODE = 20
 ITERATIONS = 3

@@ -1,4 +1,5 @@
-"""The import rules of docs/ARCHITECTURE.md, held over every module of the project's packages.
+"""The import rules of docs/ARCHITECTURE.md, held over every module of the project's packages, and no import
+circle among the project's modules.
 
 Every ``import`` and ``from ... import`` statement counts, at module level or inside a function;
 relative imports are resolved against the importing module's package. The standard library is open to
@@ -75,6 +76,93 @@ def violations(root: Path) -> list[str]:
                 if not allowed:
                     found.append(f"{where}:{line} imports {name or 'above the top-level package'}")
     return found
+
+
+def _project_modules(root: Path) -> dict[str, Path]:
+    return {_module(path, root)[0]: path for package in RULES for path in sorted((root / package).rglob("*.py"))}
+
+
+def import_graph(root: Path) -> dict[str, set[str]]:
+    """The project's modules under ``root`` and the project modules each imports (a ``from package import name``
+    counts as an import of the submodule ``name`` where there is one)."""
+    modules = _project_modules(root)
+    graph: dict[str, set[str]] = {}
+    for module, path in modules.items():
+        is_package = path.name == "__init__.py"
+        package = module.split(".") if is_package else module.split(".")[:-1]
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                candidates = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level > len(package):
+                    continue
+                base = node.module or "" if node.level == 0 else ".".join(
+                    package[: len(package) - node.level + 1] + ([node.module] if node.module else []))
+                candidates = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
+            else:
+                continue
+            for name in candidates:
+                while name and name not in modules:
+                    name = name.rpartition(".")[0]
+                if name and name != module:
+                    found.add(name)
+        graph[module] = found
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One import circle through each group of modules that import one another, as ``[a, b, ..., a]``."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    groups: list[list[str]] = []
+
+    def visit(v: str) -> None:  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                groups.append(sorted(group))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    found = []
+    for group in groups:
+        members, path = set(group), [group[0]]
+        while path.count(path[-1]) < 2:  # walk inside the group until a module comes round again
+            path.append(min(w for w in graph[path[-1]] if w in members))
+        found.append(path[path.index(path[-1]):])
+    return found
+
+
+def test_no_module_imports_itself_through_others():
+    found = cycles(import_graph(REPO))
+    assert not found, "import circles:\n" + "\n".join(" → ".join(c) for c in found)
+
+
+def test_a_planted_circle_is_reported(tmp_path):
+    (tmp_path / "train" / "evaluation").mkdir(parents=True)
+    (tmp_path / "train" / "evaluation" / "__init__.py").write_text("")
+    (tmp_path / "train" / "evaluation" / "loading.py").write_text("from train.evaluation.rollouts import write\n")
+    (tmp_path / "train" / "evaluation" / "rollouts.py").write_text(
+        "def load():\n    from train.evaluation import loading\n")
+    (tmp_path / "train" / "runner.py").write_text("from .evaluation import loading\n")
+    assert cycles(import_graph(tmp_path)) == [
+        ["train.evaluation.loading", "train.evaluation.rollouts", "train.evaluation.loading"]]
 
 
 def test_every_package_keeps_its_import_rules():

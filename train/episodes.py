@@ -7,6 +7,8 @@ import math
 
 import torch
 
+from train.run_dir import log_tag
+
 
 class EpisodeStats:
     """Per-iteration reduction of ``extras["log"]``, on the device until read.
@@ -58,10 +60,10 @@ class EpisodeStats:
                 counts[key] += count
         for key, count in counts.items():
             if count > 0:
-                out[key.lstrip("/")] = totals[key] / count
+                out[log_tag(key)] = totals[key] / count
         for key, total in self._sums.items():
             count = float(self._counts[key])
             if count > 0:
-                out[key.lstrip("/")] = float(total) if key.endswith("_max") else float(total) / count
+                out[log_tag(key)] = float(total) if key.endswith("_max") else float(total) / count
         return out
 

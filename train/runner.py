@@ -1,9 +1,6 @@
-"""Training runs: :func:`train` builds the env and the runner (:class:`train.skill_runner.SkillRunner`, taken
-from here with the TensorBoard tag every iteration logs) and keeps the run directory.
+"""Training runs: :func:`train` builds the env and the runner (:class:`train.skill_runner.SkillRunner`) and
+fills the run directory (:mod:`train.run_dir`).
 
-A run directory holds ``config.json`` (the resolved :class:`csd.config.TrainConfig`, loadable with
-``csd.config.load``), ``git.json`` (revision and dirty flag), ``networks.txt`` (rsl-rl's description of
-the networks), TensorBoard event files and checkpoints ``model_<k>.pt`` after k completed iterations.
 ``TrainConfig.iterations`` is the total: a resumed run carries on until it is reached. A resume runs the
 checkpoint's own config (only the :data:`RESUMABLE` fields may change), leaves ``config.json`` and
 ``git.json`` as the run's start wrote them and appends what it ran and changed to ``resumes.json``.
@@ -17,7 +14,6 @@ import dataclasses
 import io
 import json
 import os
-import subprocess
 from collections.abc import Collection
 from datetime import datetime
 from pathlib import Path
@@ -30,17 +26,16 @@ from csd.env_registry import DEFAULT_KIND, build_env
 from csd.objectives import skill_prior
 from csd.skill_env import SkillEnv
 from csd.skills import SkillSampler
+from train import run_dir as rd
 from train.checkpoint import env_of, read_checkpoint, run_config
-from train.skill_runner import ITERATION_TAG, SkillRunner
+from train.skill_runner import SkillRunner
 
-__all__ = ["ITERATION_TAG", "QUICK_CPU", "RESUMABLE", "UNKNOWN_REVISION", "SkillRunner", "git_revision", "read_record",
-           "resumed_config", "train", "variant_env"]
+__all__ = ["QUICK_CPU", "RESUMABLE", "SkillRunner", "resumed_config", "train", "variant_env"]
 
 QUICK_CPU = {"env.num_envs": 16, "iterations": 10}
 """The quick CPU run of ``--device auto`` without CUDA: these fields, where they were not given."""
 RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "device", "run_dir")
 """The fields a resumed run may change (how long it runs, where, and how it checkpoints); the others are the run's."""
-_REPO = Path(__file__).resolve().parents[1]
 
 
 def variant_env(env: EnvConfig, variant: str) -> EnvConfig:
@@ -67,20 +62,6 @@ def variant_env(env: EnvConfig, variant: str) -> EnvConfig:
             env, reward_terms=("collisions",), reward_weights=(weights["collisions"],), terminate_on_base_contact=True
         )
     raise ValueError(f"TrainConfig.variant: unknown variant {variant!r}")
-
-
-UNKNOWN_REVISION = {"revision": "unknown", "dirty": None}
-"""What :func:`git_revision` says outside a git checkout."""
-
-
-def git_revision(repo: Path = _REPO) -> dict:
-    """``{"revision": HEAD, "dirty": bool}`` of the source tree, else :data:`UNKNOWN_REVISION` (read-only git calls)."""
-    try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True)
-        status = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True, check=True)
-    except (OSError, subprocess.CalledProcessError):
-        return dict(UNKNOWN_REVISION)
-    return {"revision": head.stdout.strip(), "dirty": bool(status.stdout.strip())}
 
 
 def _resolve_device(cfg: TrainConfig, local_rank: int, given: Collection[str] | None = None,
@@ -120,33 +101,7 @@ def _run_dir(cfg: TrainConfig, resume: str | None) -> Path:
         return Path(cfg.run_dir)
     if resume is not None:
         return Path(resume).resolve().parent
-    return Path("runs") / f"{cfg.objective.method}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-
-
-def _write(path: Path, text: str, keep: bool) -> None:
-    """``text`` to ``path``, unless ``keep`` and the file is there already."""
-    if not (keep and path.exists()):
-        path.write_text(text)
-
-
-def read_record(path: Path, default):
-    """A run directory's JSON record ``path`` (``git.json``, ``resumes.json``), ``default`` where it is absent;
-    one that cannot be read is refused by name."""
-    if not path.is_file():
-        return default
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{path} cannot be read as JSON: {e}") from e
-
-
-def _record_resume(run_dir: Path, record: dict) -> None:
-    """Append ``record`` to the run's ``resumes.json`` (a list, rewritten whole: a crash keeps the old one)."""
-    path = run_dir / "resumes.json"
-    records = read_record(path, [])
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps([*records, record], indent=2) + "\n")
-    os.replace(tmp, path)
+    return rd.default_run_dir(cfg.objective.method)
 
 
 def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = None,
@@ -181,7 +136,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
     run_dir = _run_dir(cfg, resume)
     if resume is not None and not cfg.run_dir:
         cfg = dataclasses.replace(cfg, run_dir=stored.run_dir)  # the config as the run's start wrote it
-    if resume is None and rank == 0 and any(run_dir.glob("model_*.pt")):
+    if resume is None and rank == 0 and rd.checkpoints(run_dir):
         raise ValueError(f"run directory {run_dir} already holds checkpoints; resume from one or choose another run_dir")
     if rank == 0:
         writable_folder(run_dir, "TrainConfig.run_dir", create=False)
@@ -203,15 +158,15 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
         if runner.run_dir is not None:
             writable_folder(run_dir, "TrainConfig.run_dir")
             resumed = resume is not None
-            _write(run_dir / "config.json", json.dumps(to_dict(cfg), indent=2) + "\n", keep=resumed)
-            _write(run_dir / "git.json", json.dumps(git_revision(), indent=2) + "\n", keep=resumed)
-            _write(run_dir / "networks.txt", networks.getvalue(), keep=resumed)
+            rd.write_once(run_dir / rd.CONFIG, json.dumps(to_dict(cfg), indent=2) + "\n", keep=resumed)
+            rd.write_once(run_dir / rd.GIT, json.dumps(rd.git_revision(), indent=2) + "\n", keep=resumed)
+            rd.write_once(run_dir / rd.NETWORKS, networks.getvalue(), keep=resumed)
             if resumed and remaining > 0:
                 changed = {path: [was, now] for path, was, now in differences(stored, cfg) if path != "run_dir"}
-                _record_resume(run_dir, {
+                rd.record_resume(run_dir, {
                     "time": datetime.now().isoformat(timespec="seconds"), "checkpoint": str(Path(resume).resolve()),
                     "from_iteration": runner.current_learning_iteration, "to_iteration": cfg.iterations,
-                    "device": device, "changed": changed, "git": git_revision(),
+                    "device": device, "changed": changed, "git": rd.git_revision(),
                 })
         # A resume that restored the env's state continues its episodes; any other start begins them all at once.
         fresh_episodes = resume is None or "env_state" not in loaded or runner.is_distributed

@@ -20,14 +20,10 @@ from csd.ppo import SkillPPO
 from csd.skill_env import SkillEnv
 from csd.skills import SkillSampler
 from csd.timing import StageTimer, untimed
+from train import run_dir as rd
 from train.checkpoint import SIGNATURE_DEFAULTS, read_checkpoint
 from train.episodes import EpisodeStats
 from train.signals import Stopped, StopSignals
-
-ITERATION_TAG = "Perf/steps_per_s"
-TIME_TAGS = ("Perf/collection_time", "Perf/learning_time")  # [s] of each iteration
-"""A TensorBoard scalar that every iteration logs."""
-
 
 def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int, int] | None = None) -> dict:
     """The rsl-rl runner configuration of a training config (a fresh dict; rsl-rl mutates parts of it);
@@ -217,8 +213,8 @@ class SkillRunner(OnPolicyRunner):
                     self._write_scalars(writer, it, loss_dict, episode_means, sps, collect_s, learn_s)
                 postfix = {"sps": f"{sps:.0f}", "r_int": f"{loss_dict['intrinsic_reward']:.3g}",
                            "r_ext": f"{loss_dict['extrinsic_reward']:.3g}"}
-                if "episode/distance_mean" in episode_means:
-                    postfix["dist"] = f"{episode_means['episode/distance_mean']:.2f}"
+                if rd.CURVE_TAGS[0] in episode_means:
+                    postfix["dist"] = f"{episode_means[rd.CURVE_TAGS[0]]:.2f}"
                 bar.set_postfix(postfix, refresh=False)
                 bar.update(1)
                 if self.run_dir is not None and self.current_learning_iteration % save_interval == 0:
@@ -261,8 +257,8 @@ class SkillRunner(OnPolicyRunner):
             writer.add_scalar(f"{'Skill' if key in skill_keys else 'Loss'}/{key}", value, it)
         writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, it)
         writer.add_scalar("Policy/mean_std", self.alg.get_policy().output_std.mean().item(), it)
-        writer.add_scalar(ITERATION_TAG, sps, it)
-        for tag, seconds in zip(TIME_TAGS, (collect_s, learn_s)):
+        writer.add_scalar(rd.ITERATION_TAG, sps, it)
+        for tag, seconds in zip(rd.TIME_TAGS, (collect_s, learn_s)):
             writer.add_scalar(tag, seconds, it)
         for key, value in episode_means.items():
             writer.add_scalar(key, value, it)
@@ -273,7 +269,7 @@ class SkillRunner(OnPolicyRunner):
     def checkpoint_path(self, iteration: int) -> Path:
         if self.run_dir is None:
             raise ValueError("this runner has no run directory to checkpoint into")
-        return self.run_dir / f"model_{iteration}.pt"
+        return rd.checkpoint(self.run_dir, iteration)
 
     def _checkpoint(self) -> Path:
         """Save the current iteration's checkpoint, then drop the oldest beyond ``keep_checkpoints``."""
@@ -282,8 +278,7 @@ class SkillRunner(OnPolicyRunner):
         keep = self.train_config.keep_checkpoints
         if keep > 0:
             # By age, not iteration: a run resumed from an earlier checkpoint keeps what it writes itself.
-            saved = [p for p in self.run_dir.glob("model_*.pt") if p.stem.removeprefix("model_").isdigit()]
-            saved.sort(key=lambda p: (p.stat().st_mtime_ns, int(p.stem.removeprefix("model_"))))
+            saved = sorted(rd.checkpoints(self.run_dir), key=lambda p: p.stat().st_mtime_ns)
             for old in saved[:-keep]:
                 if old != path:
                     old.unlink(missing_ok=True)

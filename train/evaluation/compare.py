@@ -16,17 +16,15 @@ from train.evaluation.coverage import DIRECTIONS, MAGNITUDES, evaluate_coverage
 from train.evaluation.goal import RING, RING_DISTANCE, evaluate_goal, ring_goals
 from train.evaluation.loading import open_run
 from train.evaluation.rollouts import write_json
-from train.runner import UNKNOWN_REVISION, read_record
 from train.evaluation.speed import TRAJECTORIES, evaluate_speed
-from train.skill_runner import ITERATION_TAG, TIME_TAGS
+from train.run_dir import CONFIG, CURVE_TAGS, EVENTS, ITERATION_TAG, TIME_TAGS, revisions
 
 COMPARE_COLUMNS = ("speed_mean", "speed_std", "slow_fraction", "occupied_cells", "distance_mean", "distance_max",
                    "goal_success_rate", "goal_final_error", "goal_overshoots")
-CURVE_TAGS = ("episode/distance_mean", "episode/distance_max")
 SUMMARY_COLUMNS: dict[str, str] = {
     "episode/length_mean": "episode length [steps]",
     "episode/fall_fraction": "falls",
-    "episode/distance_mean": "distance [m]",
+    CURVE_TAGS[0]: "distance [m]",
     "Policy/mean_std": "action std",
     "Skill/intrinsic_reward": "r_int",
     "Skill/extrinsic_reward": "r_ext",
@@ -113,10 +111,10 @@ def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     run_dir = Path(run_dir)
-    cfg = load(TrainConfig, run_dir / "config.json")
-    events = sorted(run_dir.glob("events.out.tfevents.*"), key=lambda f: f.stat().st_mtime)
+    cfg = load(TrainConfig, run_dir / CONFIG)
+    events = sorted(run_dir.glob(EVENTS), key=lambda f: f.stat().st_mtime)
     if not events:
-        raise FileNotFoundError(f"{run_dir}: no TensorBoard event file (events.out.tfevents.*)")
+        raise FileNotFoundError(f"{run_dir}: no TensorBoard event file ({EVENTS})")
     values: dict[str, dict[int, float]] = {tag: {} for tag in (*tags, ITERATION_TAG, *TIME_TAGS)}
     for event in tqdm(events, desc=f"curves: {run_dir.name}", unit="file", dynamic_ncols=True):
         acc = EventAccumulator(str(event), size_guidance={"scalars": 0})
@@ -157,16 +155,14 @@ def provenance(run_dir: str | Path, curves: dict) -> dict:
     ``resumes.json``), a ``csd train`` command with the flags of its ``config.json`` that differ from the
     defaults, and how long and how fast it trained (``curves`` of :func:`read_curves`)."""
     run_dir = Path(run_dir)
-    cfg = load(TrainConfig, run_dir / "config.json")
-    revisions = [read_record(run_dir / "git.json", UNKNOWN_REVISION)]
-    revisions += [r.get("git", UNKNOWN_REVISION) for r in read_record(run_dir / "resumes.json", [])]
+    cfg = load(TrainConfig, run_dir / CONFIG)
     try:
         command = shlex.join(["csd", "train", *command_line(cfg)])
     except ValueError:
-        command = shlex.join(["csd", "train", "--config", str(run_dir / "config.json")])
+        command = shlex.join(["csd", "train", "--config", str(run_dir / CONFIG)])
     steps, seconds = int(curves["env_steps"][-1]), float(curves["wall_s"][-1])
     timed = math.isfinite(seconds) and seconds > 0
-    return {"revisions": revisions, "command": command, "iterations": int(curves["iterations"][-1]) + 1,
+    return {"revisions": revisions(run_dir), "command": command, "iterations": int(curves["iterations"][-1]) + 1,
             "env_steps": steps, "training_minutes": seconds / 60 if timed else None,
             "env_steps_per_s": steps / seconds if timed else None}
 

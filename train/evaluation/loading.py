@@ -7,7 +7,6 @@ import dataclasses
 import io
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import torch
 from rsl_rl.models import MLPModel
@@ -19,12 +18,9 @@ from csd.config import TrainConfig
 from csd.env_registry import DEFAULT_KIND, build_env
 from csd.objectives import objective_class, skill_prior
 from csd.skill_env import SkillEnv
-from csd.skills import SkillPrior
+from csd.skills import SkillPrior, SkillWriter
 from train.checkpoint import env_of, read_checkpoint, run_config
-from train.evaluation.rollouts import SkillWriter
-
-if TYPE_CHECKING:
-    from train.runner import SkillRunner
+from train.skill_runner import SkillRunner
 
 CPU_MAX_WORLDS = 64
 """Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
@@ -131,8 +127,6 @@ def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: 
            settings: dict) -> tuple[TrainConfig, SkillEnv, SkillRunner]:
     """The run's config with ``num_envs`` worlds and episodes of ``episode_length`` steps (defaults: the run's), an
     env of ``kind`` and a runner of untrained networks on it."""
-    from train.runner import SkillRunner
-
     device = resolve_device(device)
     n = int(num_envs if num_envs is not None else cfg.env.num_envs)
     length = int(episode_length if episode_length is not None else cfg.env.episode_length)

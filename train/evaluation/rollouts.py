@@ -8,7 +8,6 @@ import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -17,27 +16,11 @@ from tqdm import tqdm
 
 from csd.goal import yaw_of_quat
 from csd.skill_env import SkillEnv
-
-if TYPE_CHECKING:
-    from train.evaluation.loading import LoadedRun
+from csd.skills import SkillWriter
+from train.evaluation.loading import LoadedRun
 
 SkillFn = Callable[[int, torch.Tensor], torch.Tensor | None]
 """``fn(step, state)`` → the skills (N, d) to use from this step on, or ``None`` to keep the current ones."""
-
-
-class SkillWriter:
-    """Skill hook that writes the skills it holds (``self.z``, (N, d)) into the env's z for the masked worlds.
-
-    Installing it with ``env.set_skill_sampler`` writes all worlds and re-packs the observations at once,
-    which is how an evaluation sets z every step without resetting a world; worlds that reset
-    mid-rollout get the same skills again.
-    """
-
-    def __init__(self, z: torch.Tensor) -> None:
-        self.z = z
-
-    def __call__(self, reset_mask: torch.Tensor, z: torch.Tensor) -> None:
-        z.copy_(torch.where(reset_mask[:, None].to(torch.bool), self.z.to(z.dtype), z))
 
 
 def set_skills(env: SkillEnv, writer: SkillWriter, z: torch.Tensor) -> TensorDict:

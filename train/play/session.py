@@ -17,10 +17,11 @@ from csd.config import TrainConfig
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
 from csd.objectives import Objective, make_objective
+from csd.skills import SkillWriter
 from train.checkpoint import read_checkpoint, run_config
 from train.evaluation.loading import (SHIPPED_POLICY, LoadedRun, load_run, require_latent_space, resolve_device,
                                       untrained_run)
-from train.evaluation.rollouts import SkillWriter, set_skills
+from train.evaluation.rollouts import set_skills
 
 
 @dataclass(frozen=True)
