@@ -13,6 +13,8 @@ It is small enough to train on a CPU in a minute, which is what the learning tes
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -21,6 +23,29 @@ from tensordict import TensorDict
 from csd.config import TrainConfig
 from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
 from csd.skills import SkillHook
+
+
+@dataclass(frozen=True)
+class PointMassSettings:
+    """What a point mass is, beside the run's world count, episode length and width of z.
+
+    Attributes:
+        dim: the dimension of the space the point moves in.
+        max_speed: [m/s] the velocity cap.
+        dt: [s] the policy step.
+        action_penalty: [1/step] weight of −‖clip(a)‖² in the extrinsic reward.
+        state_velocity: append the velocity to the state (for encoders that read the velocity).
+    """
+
+    dim: int = 2
+    max_speed: float = 15.0
+    dt: float = 0.1
+    action_penalty: float = 0.1
+    state_velocity: bool = False
+
+    def __post_init__(self) -> None:
+        if self.max_speed <= 0 or self.dt <= 0:
+            raise ValueError(f"PointMassEnv.max_speed and dt must be > 0, got {self.max_speed} and {self.dt}")
 
 
 class PointMassEnv(SkillEnv):
@@ -38,11 +63,7 @@ class PointMassEnv(SkillEnv):
         num_envs: N, the number of worlds.
         episode_length: policy steps per episode.
         skill_dim: d, the width of z.
-        dim: the dimension of the space the point moves in.
-        max_speed: the velocity cap [m/s].
-        dt: policy step [s].
-        action_penalty: weight of −‖clip(a)‖² in the extrinsic reward [1/step].
-        state_velocity: append the velocity to the state (for encoders that read the velocity).
+        settings: the point mass's own settings.
         device: torch device.
     """
 
@@ -56,32 +77,24 @@ class PointMassEnv(SkillEnv):
         num_envs: int,
         episode_length: int = 50,
         skill_dim: int = 2,
-        dim: int = 2,
-        max_speed: float = 15.0,
-        dt: float = 0.1,
-        action_penalty: float = 0.1,
-        state_velocity: bool = False,
+        settings: PointMassSettings = PointMassSettings(),
         device: str = "cpu",
     ) -> None:
         if num_envs <= 0:
             raise ValueError(f"PointMassEnv.num_envs must be > 0, got {num_envs}")
         if episode_length <= 0:
             raise ValueError(f"PointMassEnv.episode_length must be > 0, got {episode_length}")
-        if max_speed <= 0 or dt <= 0:
-            raise ValueError(f"PointMassEnv.max_speed and dt must be > 0, got {max_speed} and {dt}")
+        self.cfg = settings
+        dim, state_velocity = settings.dim, settings.state_velocity
         self.num_envs = num_envs
         self.num_actions = dim
         self.max_episode_length = episode_length
         self.device = device
         self.skill_dim = skill_dim
         self.dim = dim
-        self.max_speed = max_speed
-        self.dt = dt
-        self.action_penalty = action_penalty
-        self.cfg = {
-            "num_envs": num_envs, "episode_length": episode_length, "skill_dim": skill_dim, "dim": dim,
-            "max_speed": max_speed, "dt": dt, "action_penalty": action_penalty, "state_velocity": state_velocity,
-        }
+        self.max_speed = settings.max_speed
+        self.dt = settings.dt
+        self.action_penalty = settings.action_penalty
         self.state_velocity = state_velocity
         self.state_slices = {"pos": slice(0, dim)} | ({"vel": slice(dim, 2 * dim)} if state_velocity else {})
         self.pos = torch.zeros(num_envs, dim, device=device)
@@ -93,17 +106,15 @@ class PointMassEnv(SkillEnv):
 
     @classmethod
     def from_config(cls, cfg: TrainConfig, skill_dim: int, device: str, settings: dict[str, Any]) -> PointMassEnv:
-        return cls(cfg.env.num_envs, episode_length=cfg.env.episode_length, skill_dim=skill_dim, device=device,
-                   **settings)
+        return cls(cfg.env.num_envs, cfg.env.episode_length, skill_dim, PointMassSettings(**settings), device)
 
     @classmethod
     def policy_dt(cls, cfg: TrainConfig, settings: dict[str, Any]) -> float:
         return float(settings["dt"])
 
     def settings(self) -> dict:
-        """The constructor's arguments that a run's config does not give (it gives the world count, the episode
-        length and the width of z): what a checkpoint stores to rebuild this env."""
-        return {k: v for k, v in self.cfg.items() if k not in ("num_envs", "episode_length", "skill_dim")}
+        """:class:`PointMassSettings` as a dict: what a checkpoint stores to rebuild this env."""
+        return dataclasses.asdict(self.cfg)
 
     def set_skill_sampler(self, fn: SkillHook) -> None:
         """Install the skill hook; it draws for every world now and for the reset worlds after each step."""

@@ -44,6 +44,13 @@ def test_flags_are_kebab_case_leaf_names_and_override():
     assert cfg.ppo.critic_hidden == C.PPOConfig().critic_hidden
 
 
+def test_help_shows_each_flag_by_its_own_name():
+    train = build_parser()._subparsers._group_actions[0].choices["train"]
+    text = train.format_help()
+    assert "--kp KP " in text and "--actor-hidden ACTOR_HIDDEN [ACTOR_HIDDEN ...]" in text
+    assert "__" not in text
+
+
 def test_command_line_gives_the_config_back():
     cfg = C.TrainConfig(
         iterations=42, max_minutes=2.5, run_dir="runs/a b",

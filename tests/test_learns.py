@@ -22,7 +22,7 @@ import torch
 
 from csd import config as C
 from csd.objectives import skill_prior
-from csd.pointmass import PointMassEnv
+from csd.pointmass import PointMassEnv, PointMassSettings
 from train.runner import SkillRunner, train
 
 EPISODE = 50
@@ -50,8 +50,8 @@ def _cfg(method: str, run_dir: Path, encoder_input: str = "full", iterations: in
 
 def _env(cfg: C.TrainConfig, num_envs: int) -> PointMassEnv:
     width = skill_prior(cfg.skill, cfg.objective.method).width
-    return PointMassEnv(num_envs, episode_length=EPISODE, skill_dim=width,
-                        state_velocity=cfg.skill.encoder_input == "velocity")
+    settings = PointMassSettings(state_velocity=cfg.skill.encoder_input == "velocity")
+    return PointMassEnv(num_envs, episode_length=EPISODE, skill_dim=width, settings=settings)
 
 
 @contextlib.contextmanager

@@ -186,7 +186,7 @@ def test_profile_on_the_cpu_defaults_to_cpu_sized_world_counts(monkeypatch, caps
     import tools.profile as P
 
     seen = []
-    monkeypatch.setattr(P, "run", lambda num_envs, *a, **k: seen.append(tuple(num_envs)))
+    monkeypatch.setattr(P, "run", lambda options, *a, **k: seen.append(tuple(options.num_envs)))
     assert main(["profile", "--device", "cpu"]) == 0
     assert f"CPU-sized defaults --num-envs {' '.join(map(str, P.NUM_ENVS['cpu']))}" in capsys.readouterr().err
     assert main(["profile", "--device", "cpu", "--num-envs", "2"]) == 0

@@ -16,7 +16,7 @@ import torch
 import torch.multiprocessing as mp
 
 from csd import config as C
-from csd.pointmass import PointMassEnv
+from csd.pointmass import PointMassEnv, PointMassSettings
 from csd.skills import SkillSampler
 from train.cli import main
 from train.runner import QUICK_CPU, SkillRunner, train, variant_env
@@ -611,7 +611,7 @@ def test_the_ppo_reward_is_the_env_reward_plus_the_intrinsic_one_clipped_at_zero
         objective=C.ObjectiveConfig(intrinsic_weight=0.7, positive_rewards=positive),
         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=steps, gamma=0.9),
     )
-    env = PointMassEnv(worlds, episode_length=episode, action_penalty=2.0)  # penalties beyond the reward of ≤ 0.7
+    env = PointMassEnv(worlds, episode_length=episode, settings=PointMassSettings(action_penalty=2.0))  # penalties beyond the reward of ≤ 0.7
     env.set_skill_sampler(SkillSampler(2, 5.0, 0, "cpu"))
     runner = SkillRunner(env, cfg, None, "cpu")
     alg = runner.alg

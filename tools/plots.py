@@ -7,6 +7,7 @@ get one colour each.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -19,6 +20,16 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import hsv_to_rgb  # noqa: E402
 
 DPI = 120
+
+
+@dataclass(frozen=True)
+class Panel:
+    """The title and axis labels of a plot panel, and ``extent``, ±axis limits where given."""
+
+    title: str
+    xlabel: str
+    ylabel: str
+    extent: float | None = None
 
 
 def skill_colors(z: np.ndarray, radius: float, discrete: bool = False) -> np.ndarray:
@@ -72,24 +83,24 @@ def _lines(ax, paths: np.ndarray, mask: np.ndarray, colors: np.ndarray) -> None:
         ax.plot(p[m, 0][-1:], p[m, 1][-1:], "o", color=c, ms=2)
 
 
-def _trajectory_panel(ax, paths: np.ndarray, mask: np.ndarray, skills: np.ndarray, radius: float, title: str,
-                      xlabel: str, ylabel: str, extent: float | None, discrete: bool) -> None:
+def _trajectory_panel(ax, paths: np.ndarray, mask: np.ndarray, skills: np.ndarray, radius: float, panel: Panel,
+                      discrete: bool) -> None:
     _lines(ax, np.asarray(paths)[..., :2], np.asarray(mask, dtype=bool), skill_colors(skills, radius, discrete))
     ax.set_aspect("equal")
-    if extent is not None:
-        ax.set_xlim(-extent, extent)
-        ax.set_ylim(-extent, extent)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    if panel.extent is not None:
+        ax.set_xlim(-panel.extent, panel.extent)
+        ax.set_ylim(-panel.extent, panel.extent)
+    ax.set_xlabel(panel.xlabel)
+    ax.set_ylabel(panel.ylabel)
+    ax.set_title(panel.title)
     ax.grid(alpha=0.3)
 
 
-def trajectories(path: Path, paths: np.ndarray, mask: np.ndarray, skills: np.ndarray, radius: float,
-                 title: str, xlabel: str, ylabel: str, extent: float | None = None, discrete: bool = False) -> Path:
-    """Trajectories (M, T, ≥2) over their first two columns, one colour per skill; ``extent`` fixes ±axes."""
+def trajectories(path: Path, paths: np.ndarray, mask: np.ndarray, skills: np.ndarray, radius: float, panel: Panel,
+                 discrete: bool = False) -> Path:
+    """Trajectories (M, T, ≥2) over their first two columns, one colour per skill."""
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    _trajectory_panel(ax, paths, mask, skills, radius, title, xlabel, ylabel, extent, discrete)
+    _trajectory_panel(ax, paths, mask, skills, radius, panel, discrete)
     return _save(fig, path)
 
 
@@ -99,7 +110,7 @@ def xy_comparison(path: Path, runs: dict[str, dict], extent: float) -> Path:
     and ``discrete``."""
     fig, axes = plt.subplots(1, len(runs), figsize=(3.6 * len(runs), 3.8), squeeze=False)
     for ax, (label, r) in zip(axes[0], runs.items()):
-        _trajectory_panel(ax, r["xy"], r["valid"], r["skills"], r["radius"], label, "x [m]", "y [m]", extent,
+        _trajectory_panel(ax, r["xy"], r["valid"], r["skills"], r["radius"], Panel(label, "x [m]", "y [m]", extent),
                           r["discrete"])
     return _save(fig, path)
 

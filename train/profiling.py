@@ -38,5 +38,5 @@ def run_from_args(a: argparse.Namespace) -> list[profile.Profile]:
     cfg = load(TrainConfig, a.config) if a.config else None
     if cfg is not None and a.method is None:
         cfg = cfg.env
-    return profile.run(num_envs, a.steps, a.device, build_runner, a.format, a.out, cfg=cfg, method=a.method,
-                       iterations=a.iterations)
+    options = profile.ProfileOptions(num_envs, a.device, a.steps, a.format, a.out, a.method, a.iterations)
+    return profile.run(options, build_runner, cfg)

@@ -63,6 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             kw["type"] = next(a for a in get_args(hint) if a is not type(None))
         else:
             kw["type"] = hint
+        if "type" in kw:
+            kw["metavar"] = name.upper()  # the flag's own name, not the dotted path its dest holds
         parser.add_argument(flag(name), **kw)
 
 

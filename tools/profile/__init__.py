@@ -45,7 +45,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -61,16 +61,39 @@ NUM_ENVS = {"cuda": (1024, 4096, 16384), "cpu": (16, 64)}
 """Default ``--num-envs`` by device type."""
 
 
-def run(num_envs: Sequence[int], steps: int, device: str, build_runner: RunnerFactory, fmt: str = "table",
-        out: str | None = None, cfg: EnvConfig | TrainConfig | None = None, method: str | None = None,
-        iterations: int = 3) -> list[Profile]:
-    """Profile each world count; with ``method`` (or a :class:`TrainConfig` as ``cfg``) training too, on
+@dataclass(frozen=True)
+class ProfileOptions:
+    """What ``csd profile`` measures and how it reports (its flags of the same names).
+
+    Attributes:
+        num_envs: the world counts, each profiled in turn.
+        device: warp/torch device.
+        steps: policy steps measured per world count.
+        format: ``table`` (aligned text), ``markdown`` (as docs/PERFORMANCE.md quotes it) or ``json``.
+        out: also write the report to this file.
+        method: also profile training with this objective (it overrides a training config's).
+        iterations: training iterations measured (and as many split by stage), after two warm-up iterations.
+    """
+
+    num_envs: Sequence[int]
+    device: str
+    steps: int = 50
+    format: str = "table"
+    out: str | None = None
+    method: str | None = None
+    iterations: int = 3
+
+
+def run(options: ProfileOptions, build_runner: RunnerFactory, cfg: EnvConfig | TrainConfig | None = None
+        ) -> list[Profile]:
+    """Profile each world count; with ``options.method`` (or a :class:`TrainConfig` as ``cfg``) training too, on
     the runners ``build_runner`` builds.
 
     ``cfg``: the env settings (an :class:`EnvConfig`) or a whole training config whose env, network
-    and update settings are profiled; ``method`` overrides its objective. ``iterations``: training
-    iterations measured (and as many split by stage), after two warm-up iterations.
+    and update settings are profiled.
     """
+    num_envs, steps, device, fmt = options.num_envs, options.steps, options.device, options.format
+    out, method, iterations = options.out, options.method, options.iterations
     if method is not None and method not in METHODS:
         raise ValueError(f"--method: unknown method {method!r}; known: {', '.join(METHODS)}")
     # Before any world is built: a bad flag should not cost a scene build to find out.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import importlib.util
 from collections.abc import Callable
@@ -19,13 +20,19 @@ from train.checkpoint import env_of, read_checkpoint, run_config
 from train.evaluation import coverage as cov
 from train.evaluation import goal as gl
 from train.evaluation import speed as sp
-from train.evaluation.compare import CURVE_TAGS, compare, summary_table, training_curves
+from train.evaluation.compare import Comparison, compare, summary_table, training_curves
 from train.evaluation.export import export_run
 from train.evaluation.loading import (CPU_MAX_WORLDS, load_run, open_run, require_latent_space, resolve_device,
                                      shipped_policy)
 from train.evaluation.rollouts import recording
+from train.run_dir import CURVE_TAGS
 
 RECORD_SUFFIXES = (".usd", ".usda", ".usdc")
+
+
+def _options(cls: type, args: argparse.Namespace, **given):
+    """The options dataclass ``cls`` of a command: each field from the flag of its name, unless ``given``."""
+    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if hasattr(args, f.name)} | given)
 
 
 def _out(args: argparse.Namespace, default: Path | None = None) -> Path:
@@ -99,9 +106,7 @@ def _goal(args: argparse.Namespace) -> None:
     require_latent_space(cfg, args.checkpoint)
 
     def goals(has_heading: bool) -> np.ndarray:
-        return gl.goal_sets(cfg.skill.skill_dim, has_heading, args.checkpoint, args.goals, args.sequence,
-                            args.random_goals, args.sequence_length, args.ring, args.goal_distance, args.goal_extent,
-                            args.seed)
+        return gl.goal_sets(cfg.skill.skill_dim, has_heading, args.checkpoint, _options(gl.GoalSets, args))
 
     # The world and goal counts size the env, before it tells whether its state has a heading.
     worlds, per_world, _ = goals(True).shape
@@ -112,8 +117,8 @@ def _goal(args: argparse.Namespace) -> None:
     out = _out(args)
     run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world, loaded)
     with recording(args.record, run) as rec:
-        r = gl.evaluate_goal(run, out, goals(run.env.heading_field is not None), steps_per_goal * run.dt, args.switch,
-                             args.open_loop, args.reach_radius, args.heading_tolerance, rec)
+        tracking = _options(gl.GoalTracking, args, goal_time=steps_per_goal * run.dt)
+        r = gl.evaluate_goal(run, out, goals(run.env.heading_field is not None), tracking, rec)
     s = r["summary"]
     err = "-" if s["final_error_mean"] is None else f"{s['final_error_mean']:.3f} m"
     print(f"goal: success {s['success_rate']:.1%}, final error {err}, overshoots {s['overshoots_mean']:.2f}, "
@@ -122,8 +127,7 @@ def _goal(args: argparse.Namespace) -> None:
 
 def _compare(args: argparse.Namespace) -> None:
     out = _out(args, Path("eval-compare"))
-    compare(args.checkpoints, args.labels, out, args.device, args.num_envs, args.steps, args.trajectories, args.xy,
-            args.xy_extent)
+    compare(args.checkpoints, args.labels, out, _options(Comparison, args))
 
 
 def _curves(args: argparse.Namespace) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import shlex
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from tqdm import tqdm
 from csd import metrics
 from csd.config import TrainConfig, command_line, load
 from train.evaluation.coverage import DIRECTIONS, MAGNITUDES, evaluate_coverage
-from train.evaluation.goal import RING, RING_DISTANCE, evaluate_goal, ring_goals
+from train.evaluation.goal import RING, RING_DISTANCE, GoalTracking, evaluate_goal, ring_goals
 from train.evaluation.loading import open_run
 from train.evaluation.rollouts import write_json
 from train.evaluation.speed import TRAJECTORIES, evaluate_speed
@@ -41,17 +42,36 @@ def _check_labels(labels: list[str], items: list[str], what: str, hint: str = ""
         raise ValueError(f"--labels must be distinct, got {labels}{hint}")
 
 
-def compare(checkpoints: list[str], labels: list[str] | None, out: Path, device: str = "auto",
-            num_envs: int | None = None, steps: int | None = None, trajectories: int = TRAJECTORIES["cuda"],
-            xy: bool = False, xy_extent: float | None = None) -> dict:
+@dataclass(frozen=True)
+class Comparison:
+    """How ``csd eval compare`` runs each checkpoint (its flags of the same names).
+
+    Attributes:
+        device: cuda:N, cpu or auto.
+        num_envs: parallel worlds; ``None``: as many as the largest evaluation needs, up to the run's.
+        steps: policy steps per rollout; ``None``: the run's episode.
+        trajectories: speed episodes per run.
+        xy: also ``compare_xy.png``, the coverage XY paths of every run on one fixed ±``xy_extent`` scale, as the
+            paper's XY comparison.
+        xy_extent: [m] that scale; ``None``: the farthest any run got from the origin, rounded up to the metre.
+    """
+
+    device: str = "auto"
+    num_envs: int | None = None
+    steps: int | None = None
+    trajectories: int = TRAJECTORIES["cuda"]
+    xy: bool = False
+    xy_extent: float | None = None
+
+
+def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Comparison = Comparison()) -> dict:
     """Speed, coverage and (ring) goal metrics of each checkpoint → ``compare.json``, ``compare.png``, and one
     folder of per-run results per label. Runs without a latent space (ASE, CASSI, DOMiNiC) have no goal metrics.
     Each checkpoint is loaded once, into as many worlds as its largest evaluation needs.
-
-    ``xy``: also ``compare_xy.png``, the coverage XY paths of every run on one fixed ±``xy_extent`` [m] scale
-    (default: the farthest any run got from the origin, rounded up to the metre), as the paper's XY comparison.
     """
     from tools import plots
+
+    device, num_envs, steps, trajectories, xy_extent = how.device, how.num_envs, how.steps, how.trajectories, how.xy_extent
 
     labels = labels or [Path(c).parent.name or Path(c).stem for c in checkpoints]
     _check_labels(labels, checkpoints, "checkpoints")
@@ -67,7 +87,7 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, device:
                         "radius": run.radius, "discrete": run.prior.discrete}
         goal = {"success_rate": None, "final_error_mean": None, "overshoots_mean": None}
         if run.latent_space:
-            goal = evaluate_goal(run, out / label, ring, goal_time=steps * run.dt if steps else None)["summary"]
+            goal = evaluate_goal(run, out / label, ring, GoalTracking(goal_time=steps * run.dt if steps else None))["summary"]
         del run
         histograms[label] = speed["histogram"]
         table[label] = {
@@ -78,7 +98,7 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, device:
             "goal_overshoots": goal["overshoots_mean"],
         }
     result = {"columns": list(COMPARE_COLUMNS), "table": table}
-    if xy:
+    if how.xy:
         if xy_extent is None:
             reached = [np.linalg.norm(p["xy"][p["valid"]], axis=-1).max(initial=0.0) for p in paths.values()]
             xy_extent = float(max(1.0, math.ceil(max(reached))))

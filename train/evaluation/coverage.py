@@ -76,9 +76,8 @@ def evaluate_coverage(run: LoadedRun, out: Path, directions: int = DIRECTIONS, m
     if not discrete:
         plots.skills_scatter(out / "coverage_skills.png", z, run.radius)
     if phi is not None:
-        plots.trajectories(out / "coverage_latent.png", phi, r.valid, z, run.radius, "latent paths φ(s_t)", "$φ_1$",
-                           "$φ_2$")
-    plots.trajectories(out / "coverage_xy.png", xy, r.valid, z, run.radius,
-                       f"XY base paths ({result['occupied_cells']} cells of {cell:g} m)", "x [m]", "y [m]",
-                       discrete=discrete)
+        plots.trajectories(out / "coverage_latent.png", phi, r.valid, z, run.radius,
+                           plots.Panel("latent paths φ(s_t)", "$φ_1$", "$φ_2$"))
+    panel = plots.Panel(f"XY base paths ({result['occupied_cells']} cells of {cell:g} m)", "x [m]", "y [m]")
+    plots.trajectories(out / "coverage_xy.png", xy, r.valid, z, run.radius, panel, discrete=discrete)
     return result | {"xy": xy, "valid": r.valid}

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,57 @@ GOAL_MIN_DISTANCE = 0.5
 """Random goals lie at least this far from the spawn [m] (twice the reach radius: a goal is never reached at t = 0)."""
 PLOT_WORLDS = 4
 """Worlds whose position and velocity profiles ``goal_profiles.png`` shows."""
+
+
+@dataclass(frozen=True)
+class GoalSets:
+    """Where the goals come from (the flags of ``csd eval goal`` of the same names).
+
+    Attributes:
+        goals: a CSV file of goals (:func:`read_goals`), one per world; ``None``: random or ring goals.
+        sequence: the file's goals are one sequence for a single world.
+        random_goals: this many worlds of ``sequence_length`` random goals (:func:`random_goal_sets`) instead of
+            the ring.
+        sequence_length: successive random goals per world.
+        ring: goals on the ring (:func:`ring_goals`).
+        goal_distance: [m] the ring's radius.
+        goal_extent: [m] random goals lie within this distance of the spawn.
+        seed: of the random goals.
+    """
+
+    goals: str | None = None
+    sequence: bool = False
+    random_goals: int = 0
+    sequence_length: int = 1
+    ring: int = RING
+    goal_distance: float = RING_DISTANCE
+    goal_extent: float = GOAL_EXTENT
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class GoalTracking:
+    """How goals are tracked and judged (the flags of ``csd eval goal`` of the same names).
+
+    Attributes:
+        goal_time: [s] given to every goal; ``None``: one training episode, the time a skill is trained to take.
+        switch: ``"time"``: the next goal after ``goal_time``; ``"reach"``: as soon as the current one is reached.
+        open_loop: keep z_des from the step a goal becomes active.
+        reach_radius: [m] the reach tolerance.
+        heading_tolerance: [rad] the heading tolerance (3-D skills).
+        plot_worlds: worlds whose profiles ``goal_profiles.png`` shows.
+    """
+
+    goal_time: float | None = None
+    switch: str = "time"
+    open_loop: bool = False
+    reach_radius: float = metrics.REACH_RADIUS
+    heading_tolerance: float = metrics.HEADING_TOLERANCE
+    plot_worlds: int = PLOT_WORLDS
+
+    def __post_init__(self) -> None:
+        if self.switch not in ("time", "reach"):
+            raise ValueError(f"--switch must be 'time' or 'reach', got {self.switch!r}")
 
 
 def read_goals(path: str | Path) -> np.ndarray:
@@ -81,27 +133,24 @@ def random_goal_sets(count: int, length: int, extent: float, with_yaw: bool, see
     return goals.astype(np.float32)
 
 
-def goal_sets(skill_dim: int, has_heading: bool, run_name: str | Path, file: str | None = None, sequence: bool = False,
-              random: int = 0, sequence_length: int = 1, ring: int = RING, distance: float = RING_DISTANCE,
-              extent: float = GOAL_EXTENT, seed: int = 0) -> np.ndarray:
+def goal_sets(skill_dim: int, has_heading: bool, run_name: str | Path, sets: GoalSets = GoalSets()) -> np.ndarray:
     """The goals of every world, (W, K, c): K successive goals per world, c = 2 (x, y) or 3 (x, y, yaw).
 
-    A file's rows are one goal per world, or with ``sequence`` one sequence for a single world; ``random``
-    draws that many worlds of ``sequence_length`` goals; otherwise ``ring`` goals at ``distance``. Headings
-    are drawn/faced only with 3-D skills; a file with yaw needs 3-D skills and a state with a base orientation
-    (``has_heading``). W and K do not depend on ``has_heading``.
+    Headings are drawn/faced only with 3-D skills; a file with yaw needs 3-D skills and a state with a base
+    orientation (``has_heading``). W and K do not depend on ``has_heading``.
     """
     with_yaw = skill_dim == 3 and has_heading
+    file = sets.goals
     if file is not None:
         goals = read_goals(file)
         if goals.shape[1] == 3 and not with_yaw:
             raise ValueError(f"goal file {file} gives headings (yaw), but {run_name} has {skill_dim}-D skills"
                              f"{'' if has_heading else ' and no base orientation in its state'}; "
                              "headings need 3-D skills")
-        return goals[None] if sequence else goals[:, None]
-    if random > 0:
-        return random_goal_sets(random, sequence_length, extent, with_yaw, seed)
-    return ring_goals(ring, distance, with_yaw)[:, None]
+        return goals[None] if sets.sequence else goals[:, None]
+    if sets.random_goals > 0:
+        return random_goal_sets(sets.random_goals, sets.sequence_length, sets.goal_extent, with_yaw, sets.seed)
+    return ring_goals(sets.ring, sets.goal_distance, with_yaw)[:, None]
 
 
 def goal_skill_fn(controller: GoalController, goals: torch.Tensor, steps_per_goal: int, switch: str,
@@ -155,19 +204,17 @@ def _track(run: LoadedRun, goals: np.ndarray, controller: GoalController, steps_
     return Rollout.concat(parts), np.concatenate(indices)
 
 
-def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, goal_time: float | None = None, switch: str = "time",
-                  open_loop: bool = False, reach_radius: float = metrics.REACH_RADIUS,
-                  heading_tolerance: float = metrics.HEADING_TOLERANCE, recorder: UsdRecorder | None = None,
-                  plot_worlds: int = PLOT_WORLDS) -> dict:
+def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTracking = GoalTracking(),
+                  recorder: UsdRecorder | None = None) -> dict:
     """Zero-shot goal tracking of goal sets (W, K, c) → ``goal.json``, ``goal_trajectories.png``, ``goal_profiles.png``.
 
-    Every goal is given ``goal_time`` seconds (default: one training episode, the time a skill is trained to
-    take); the rollout lasts K of them. Success of a goal: :func:`csd.metrics.goal_success`.
+    Every goal is given ``tracking.goal_time``; the rollout lasts K of them. Success of a goal:
+    :func:`csd.metrics.goal_success`.
     """
     from tools import plots
 
-    if switch not in ("time", "reach"):
-        raise ValueError(f"--switch must be 'time' or 'reach', got {switch!r}")
+    goal_time, switch, open_loop = tracking.goal_time, tracking.switch, tracking.open_loop
+    reach_radius, heading_tolerance = tracking.reach_radius, tracking.heading_tolerance
     require_latent_space(run.config, run.path)
     W, K, c = goals.shape
     steps_per_goal = max(1, round(goal_time / run.dt)) if goal_time else int(run.config.env.episode_length)
@@ -203,7 +250,7 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, goal_time: float
     write_json(out / "goal.json", result)
     skills = np.concatenate((r.skills, r.skills[:, -1:]), axis=1)  # s_T shown with the last step's skill
     plots.goal_trajectories(out / "goal_trajectories.png", xy, r.valid, skills, goals, run.radius, reach_radius)
-    n = min(plot_worlds, W)
+    n = min(tracking.plot_worlds, W)
     active_goal = goals[np.arange(W)[:, None], index][..., :2]
     plots.goal_profiles(out / "goal_profiles.png", np.arange(steps + 1) * r.dt, xy[:n], velocity[:n], active_goal[:n],
                         r.valid[:n], [f"world {w}" for w in range(n)])
