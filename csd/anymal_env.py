@@ -1,7 +1,9 @@
 """The vectorized ANYmal-C environment: an rsl-rl ``VecEnv`` over N Newton worlds.
 
-This is the one module where warp meets torch. Every buffer is a warp array allocated once; the
-torch tensors handed to rsl-rl are zero-copy views of them, bound once. One policy step:
+Here the step's warp buffers (:class:`kernels.data.Data`) meet torch: every buffer is a warp array allocated
+once, and the torch tensors handed to rsl-rl are zero-copy views of them, bound once. (Outside the step warp
+meets torch too: the scene copies its arrays into a checkpoint's tensors, and tools read the env's buffers,
+``csd profile`` the solver's iteration counts, ``tools/gains.py`` the joint state.) One policy step:
 
 1. the torch actions are copied into the warp ``actions`` buffer (the only copy);
 2. physics (captured once as a CUDA graph on CUDA): action → PD target, then ``substeps`` × (PD

@@ -6,8 +6,8 @@ Inputs are the raw ``state`` observation group, NOT normalised. The constraint e
 the raw state: it is what makes a latent step of a given length cost a real step of at least that
 length (metres of base travel, radians of joint motion, ...). A running normaliser in front of φ would
 rescale every state dimension by a moving statistic, so the constraint would bound the latent step by
-a distance in whitened units that drift during training, and the skill radius (50, chosen against
-LSD's per-step latent travel of ~0.17 in raw units over 300 steps) would lose its meaning.
+a distance in whitened units that drift during training, and the skill radius (``SkillConfig.skill_radius``,
+chosen against LSD's per-step latent travel in raw units over an episode) would lose its meaning.
 
 Every encoder reads the columns :func:`encoder_columns` selects (``SkillConfig.encoder_input``): the
 whole state, the base x, y (the paper's "XYO" variants) or the base linear velocity (the DOMiNiC variant

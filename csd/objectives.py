@@ -33,8 +33,8 @@ only logged (it is then never negative).
 Norms. The paper writes full Euclidean norms, ‖Δφ‖ ≤ ‖s′ − s‖; the public LSD/METRA code uses
 per-dimension means (``square(y − x).mean(dim=1)``), which turns the constraint into
 ‖Δφ‖²/d ≤ ‖s′ − s‖²/S, i.e. rescales the right side by √(d/S). Full L2 (``norm="l2"``) is the default
-because it is the paper's constraint and the one its skill radius is chosen against (50 over 300 steps
-= 0.17 per step, "the maximum magnitude achieved by LSD"); ``norm="mean"`` reproduces the code.
+because it is the paper's constraint, which its skill radius (``SkillConfig.skill_radius`` over an episode, "the
+maximum magnitude achieved by LSD") is chosen against; ``norm="mean"`` reproduces the code.
 s and s′ here are the columns the encoder reads (``SkillConfig.encoder_input``).
 
 The skill-discovery parts of ASE, CASSI and DOMiNiC, without motion data, imitation objective or

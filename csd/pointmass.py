@@ -4,7 +4,7 @@ Each world is a point in R^dim that moves with the commanded velocity v = max_sp
 capped at ‖v‖ ≤ max_speed so that no direction is faster than another, for ``dt`` per policy step:
 s′ = s + v·dt. Episodes last ``episode_length`` steps and only end by time-out. The only extrinsic
 reward is a small action penalty, −action_penalty·‖clip(a)‖² per step (at most 0.2 at the defaults):
-against LSD's raw reward Δφᵀz (up to max_speed·dt·R = 75 per step at the defaults and R = 50) it is a
+against LSD's raw reward Δφᵀz (up to max_speed·dt·R per step, R = ``SkillConfig.skill_radius``) it is a
 regulariser, not a task. For Ours (reward ≤ 1) it is what makes the agent prefer the slowest motion
 that matches z, as the paper's extrinsic regularisers do on the robot.
 

@@ -1,11 +1,12 @@
 """Warp kernels of the vectorized ANYmal-C environment, one host launcher each.
 
-Every kernel runs one thread per world over per-world 2-D views (``world_count`` rows), takes the
-run's constants as one :class:`kernels.model.Model` and plain warp arrays (never Newton objects) bound
-by name (:func:`kernels.model.launch`), and writes only into buffers the caller preallocated, so every
-launcher can be captured in a CUDA graph.
+Every kernel runs one thread per world (``world_count`` rows), takes plain warp arrays (never Newton
+objects) and writes only into buffers the caller preallocated, so every launcher can be captured in a
+CUDA graph. The env's kernels take the run's constants as one :class:`kernels.model.Model` and the
+buffers of :mod:`kernels.data` bound by name (:func:`kernels.model.launch`); the scene's
+(:mod:`kernels.contacts`) take the arrays their launchers are given.
 
-* :mod:`kernels.layout` — joint count and contact groups, defined once.
+* :mod:`kernels.layout` — joint, coordinate and degree-of-freedom counts and contact groups, defined once.
 * :mod:`kernels.model` — the run's constants and the launch that binds buffers by name.
 * :mod:`kernels.data` — the buffers the kernels bind, each with its shape, dtype and units.
 * :mod:`kernels.pd` — actions → joint targets, joint-space PD torques.

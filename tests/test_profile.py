@@ -15,6 +15,11 @@ TRAIN_STAGES = STAGES | {"act", "check_finite", "encoder_reward", "storage", "ep
                          "encoder_update", "update_other"}
 
 
+def test_the_performance_guide_names_every_stage_the_profile_reports(repo_root):
+    text = (repo_root / "docs" / "PERFORMANCE.md").read_text()
+    assert not {stage for stage in TRAIN_STAGES | {"physics"} if f"`{stage}`" not in text}
+
+
 def test_profile_json_on_cpu(tmp_path, capsys):
     """The env's profile and, with --method, training's, from one run (the env part is the same without it)."""
     cfg = C.TrainConfig(
