@@ -76,19 +76,15 @@ class SceneConfig:
     """The Newton world: which robot, from which USD, and the MuJoCo solver settings.
 
     ``contact_gap`` departs from Newton's default of 0.1 m. Contacts that are detected but not touching
-    make no constraint rows, so they change nothing in the dynamics, but each costs narrowphase and
-    contact-update work. At 0.1 m the shanks' adapter cylinders, 2.6–3.8 cm above the ground when
-    standing, add 12 such contacts to each world's 4 foot contacts, and a flailing robot has about
-    40. At 0.01 m it has about 4. A foot would have to move faster than gap / substep = 4 m/s to
-    reach the ground from outside the gap within one 400 Hz substep. Trajectories are bit-identical
-    to those at 0.1 m (tests/test_env.py).
+    make no constraint rows, so they change nothing in the dynamics (trajectories are bit-identical to
+    those at 0.1 m, tests/test_env.py), but each costs narrowphase and contact-update work. A foot would
+    have to move faster than gap / substep to reach the ground from outside the gap within one substep.
 
     The contact and constraint buffers are sized for what a robot meets, not for every collider
-    touching the ground at once. That worst case is 252 contacts and 1026 constraint rows per world,
-    while a flailing, falling robot that is never reset peaked at 23 contacts and 46 rows
-    (64 worlds, 120 steps, on the CPU). MuJoCo's solver runs kernels over the whole row buffer every
+    touching the ground at once, because MuJoCo's solver runs kernels over the whole row buffer every
     iteration. A world that overflows its buffers is counted in the log
-    (``/solver/overflow_worlds_max``): its extra contacts are dropped for that step.
+    (``/solver/overflow_worlds_max``): its extra contacts are dropped for that step. The contacts and
+    rows measured against both sizes are in docs/PERFORMANCE.md ("Contact and constraint buffers").
     """
 
     robot: str = opt("anymal_c", "robot description name (see robots/)")
@@ -163,7 +159,7 @@ class EnvConfig:
     """The vectorized ANYmal-C environment."""
 
     num_envs: int = opt(4096, "parallel worlds (environments)")
-    episode_length: int = opt(300, "policy steps per episode (6 s at 50 Hz)")
+    episode_length: int = opt(300, "policy steps per episode (of ControlConfig.dt each)")
     terminate_on_base_contact: bool = opt(True, "end an episode when the base touches the ground")
     spawn_height: float = opt(0.6, "base height at reset [m]")
     spawn_xy_range: float = opt(0.0, "uniform ± offset of the spawn xy [m]")
