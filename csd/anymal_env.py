@@ -30,7 +30,6 @@ from tensordict import TensorDict
 
 from csd.checks import check_device
 from csd.config import EnvConfig, TrainConfig
-from csd.scene import Scene
 from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
 from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed
@@ -77,6 +76,10 @@ class AnymalEnv(SkillEnv):
         self._skill_hook: SkillHook | None = None
         self._parity = 0
         dev = self._wp_device = wp.get_device(device)
+
+        # Newton loads in seconds: imported here, not with the module, which the env registry (and so every
+        # command's parser) imports for the class's kind.
+        from csd.scene import Scene
 
         self.scene = s = Scene(cfg.scene, world_count=cfg.num_envs, device=device, armature=cfg.control.armature)
         if abs(s.physics_dt - cfg.control.sim_dt) > 1e-9:
