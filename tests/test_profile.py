@@ -15,6 +15,11 @@ TRAIN_STAGES = STAGES | {"act", "check_finite", "encoder_reward", "storage", "ep
                          "encoder_update", "update_other"}
 
 
+def test_the_performance_guide_names_every_stage_the_profile_reports(repo_root):
+    text = (repo_root / "docs" / "PERFORMANCE.md").read_text()
+    assert not {stage for stage in TRAIN_STAGES | {"physics"} if f"`{stage}`" not in text}
+
+
 def test_profile_json_on_cpu(tmp_path, capsys):
     """The env's profile and, with --method, training's, from one run (the env part is the same without it)."""
     cfg = C.TrainConfig(
@@ -186,7 +191,7 @@ def test_profile_on_the_cpu_defaults_to_cpu_sized_world_counts(monkeypatch, caps
     import tools.profile as P
 
     seen = []
-    monkeypatch.setattr(P, "run", lambda num_envs, *a, **k: seen.append(tuple(num_envs)))
+    monkeypatch.setattr(P, "run", lambda options, *a, **k: seen.append(tuple(options.num_envs)))
     assert main(["profile", "--device", "cpu"]) == 0
     assert f"CPU-sized defaults --num-envs {' '.join(map(str, P.NUM_ENVS['cpu']))}" in capsys.readouterr().err
     assert main(["profile", "--device", "cpu", "--num-envs", "2"]) == 0

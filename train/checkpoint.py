@@ -2,7 +2,7 @@
 
 A checkpoint (``SkillRunner.save``) holds rsl-rl's states, ``csd`` (the signature a run must share to load
 it), ``config`` (the run's :class:`csd.config.TrainConfig`), ``env`` (``{"kind", "settings"}``, see
-:mod:`csd.envs`), the random streams and, where the env has them, its episodes (``env_state``).
+:mod:`csd.env_registry`), the random streams and, where the env has them, its episodes (``env_state``).
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import torch
 
 from csd.checks import existing_file
 from csd.config import TrainConfig, from_dict
-from csd.envs import ANYMAL, POINT_MASS
+from csd.env_registry import DEFAULT_KIND
+from csd.pointmass import PointMassEnv
 
 TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",
                  "lagrange_optimizer_state_dict")
@@ -85,5 +86,5 @@ def env_of(loaded: dict) -> tuple[str, dict]:
         return loaded["env"]["kind"], dict(loaded["env"]["settings"])
     legacy = loaded.get("env_cfg")
     if isinstance(legacy, dict):
-        return POINT_MASS, {k: v for k, v in legacy.items() if k not in _DERIVED}
-    return ANYMAL, {}
+        return PointMassEnv.kind, {k: v for k, v in legacy.items() if k not in _DERIVED}
+    return DEFAULT_KIND, {}

@@ -7,24 +7,20 @@ import dataclasses
 import io
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import torch
-from rsl_rl.env import VecEnv
 from rsl_rl.models import MLPModel
 from torch import nn
 
 import csd
 from csd.checks import check_device
 from csd.config import TrainConfig
-from csd.envs import ANYMAL, build_env
+from csd.env_registry import DEFAULT_KIND, build_env
 from csd.objectives import objective_class, skill_prior
-from csd.skills import SkillPrior
+from csd.skill_env import SkillEnv
+from csd.skills import SkillPrior, SkillWriter
 from train.checkpoint import env_of, read_checkpoint, run_config
-from train.evaluation.rollouts import SkillWriter
-
-if TYPE_CHECKING:
-    from train.runner import SkillRunner
+from train.skill_runner import SkillRunner
 
 CPU_MAX_WORLDS = 64
 """Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
@@ -57,7 +53,7 @@ class LoadedRun:
 
     path: Path | None
     config: TrainConfig
-    env: VecEnv
+    env: SkillEnv
     actor: MLPModel
     encoder: nn.Module
     device: str
@@ -128,11 +124,9 @@ def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
 
 
 def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: int | None, kind: str,
-           settings: dict) -> tuple[TrainConfig, VecEnv, SkillRunner]:
+           settings: dict) -> tuple[TrainConfig, SkillEnv, SkillRunner]:
     """The run's config with ``num_envs`` worlds and episodes of ``episode_length`` steps (defaults: the run's), an
     env of ``kind`` and a runner of untrained networks on it."""
-    from train.runner import SkillRunner
-
     device = resolve_device(device)
     n = int(num_envs if num_envs is not None else cfg.env.num_envs)
     length = int(episode_length if episode_length is not None else cfg.env.episode_length)
@@ -148,7 +142,7 @@ def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: 
     return cfg, env, runner
 
 
-def _loaded(path: Path | None, cfg: TrainConfig, env: VecEnv, runner: SkillRunner, iteration: int) -> LoadedRun:
+def _loaded(path: Path | None, cfg: TrainConfig, env: SkillEnv, runner: SkillRunner, iteration: int) -> LoadedRun:
     runner.alg.eval_mode()
     return LoadedRun(path, cfg, env, runner.alg.get_policy(), runner.alg.encoder, cfg.device, iteration)
 
@@ -168,7 +162,7 @@ def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None 
 def untrained_run(cfg: TrainConfig, device: str = "auto", num_envs: int | None = None,
                   episode_length: int | None = None) -> LoadedRun:
     """:func:`load_run` of a run that has not trained yet: ``cfg``'s ANYmal env and freshly initialised networks."""
-    return _loaded(None, *_build(cfg, device, num_envs, episode_length, ANYMAL, {}), 0)
+    return _loaded(None, *_build(cfg, device, num_envs, episode_length, DEFAULT_KIND, {}), 0)
 
 
 def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: int, steps: int | None,

@@ -1,7 +1,9 @@
 """The vectorized ANYmal-C environment: an rsl-rl ``VecEnv`` over N Newton worlds.
 
-This is the one module where warp meets torch. Every buffer is a warp array allocated once; the
-torch tensors handed to rsl-rl are zero-copy views of them, bound once. One policy step:
+Here the step's warp buffers (:class:`kernels.data.Data`) meet torch: every buffer is a warp array allocated
+once, and the torch tensors handed to rsl-rl are zero-copy views of them, bound once. (Outside the step warp
+meets torch too: the scene copies its arrays into a checkpoint's tensors, and tools read the env's buffers,
+``csd profile`` the solver's iteration counts, ``tools/gains.py`` the joint state.) One policy step:
 
 1. the torch actions are copied into the warp ``actions`` buffer (the only copy);
 2. physics (captured once as a CUDA graph on CUDA): action → PD target, then ``substeps`` × (PD
@@ -20,21 +22,21 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Callable
-from types import SimpleNamespace
+from typing import Any
 
 import torch
 import warp as wp
-from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from csd.checks import check_device
-from csd.config import EnvConfig
-from csd.scene import Scene
+from csd.config import EnvConfig, TrainConfig
+from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
 from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
-from kernels.layout import NUM_JOINTS, NUM_LEGS
+from kernels.data import Data, Observations
+from kernels.layout import NUM_JOINTS
 from kernels.model import Model
 
 # The buffers that carry an episode from one step to the next (the rest are rewritten before they are
@@ -43,7 +45,7 @@ _CARRIED = ("actions", "prev_actions", "prev_joint_vel", "feet_air_time", "episo
             "reset_count", "nonfinite_count", "spawn_xy", "contact_force")
 
 
-class AnymalEnv(VecEnv):
+class AnymalEnv(SkillEnv):
     """N ANYmal-C worlds on flat ground, stepped at 50 Hz with a 400 Hz PD loop.
 
     Args:
@@ -75,6 +77,10 @@ class AnymalEnv(VecEnv):
         self._parity = 0
         dev = self._wp_device = wp.get_device(device)
 
+        # Newton loads in seconds: imported here, not with the module, which the env registry (and so every
+        # command's parser) imports for the class's kind.
+        from csd.scene import Scene
+
         self.scene = s = Scene(cfg.scene, world_count=cfg.num_envs, device=device, armature=cfg.control.armature)
         if abs(s.physics_dt - cfg.control.sim_dt) > 1e-9:
             raise ValueError(
@@ -84,15 +90,11 @@ class AnymalEnv(VecEnv):
         W = self.num_envs
         robot = s.robot
 
-        def zeros(shape, dtype=wp.float32):
-            return wp.zeros(shape, dtype=dtype, device=dev)
-
         c = cfg.control
         self.m = m = Model()
         m.q_index, m.qd_index = s.joint_q_index, s.joint_qd_index
         m.q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
         m.base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
-        m.origin_xy = zeros((W, 2))
         m.action_scale, m.kp, m.kd = c.action_scale, c.kp, c.kd
         drive = robot.actuator
         m.saturation_effort, m.effort_limit = drive.saturation_effort, drive.effort_limit
@@ -111,19 +113,10 @@ class AnymalEnv(VecEnv):
         m.spawn_height, m.spawn_xy_range = cfg.spawn_height, cfg.spawn_xy_range
         m.spawn_yaw_range, m.joint_noise = cfg.spawn_yaw_range, cfg.joint_noise
 
-        # The kernels' buffers by name; their shapes and units are documented by the launchers.
-        self.d = d = SimpleNamespace(
-            joint_q=s.joint_q_2d, joint_qd=s.joint_qd_2d, joint_f=s.joint_f_2d, contact_force=s.contact_force,
-            actions=zeros((W, NUM_JOINTS)), prev_actions=zeros((W, NUM_JOINTS)), q_target=zeros((W, NUM_JOINTS)),
-            tau=zeros((W, NUM_JOINTS)), prev_joint_vel=zeros((W, NUM_JOINTS)), feet_air_time=zeros((W, NUM_LEGS)),
-            projected_gravity=zeros((W, 3)), terms=zeros((W, rewards.NUM_TERMS)), reward=zeros(W),
-            episode_sums=zeros((W, rewards.NUM_TERMS)), episode_length=zeros(W, wp.int32), done=zeros(W),
-            time_out=zeros(W), reset_mask=zeros(W, wp.bool), nonfinite_count=zeros(1, wp.int32),
-            reset_count=zeros(W, wp.int32), spawn_xy=zeros((W, 2)), next_state=zeros((W, obs_k.STATE_DIM)),
-        )
+        self.d = d = Data.around(s.joint_q_2d, s.joint_qd_2d, s.joint_f_2d, s.contact_force)
         # Two observation sets, each with its own skills: a reset's new skill must not reach the
         # TensorDict rsl-rl still holds for the step that ended the episode.
-        self._obs = [obs_k.Observations(W, skill_dim, dev) for _ in range(2)]
+        self._obs = [Observations.zeros(W, skill_dim, dev) for _ in range(2)]
 
         # Torch views, bound once.
         t = wp.to_torch
@@ -148,8 +141,8 @@ class AnymalEnv(VecEnv):
         # extras["log"] (see _log): per reward term, the distance mean, the length and the fall fraction
         # (means over the ended worlds), then the distance max and overflows.
         log_keys = [f"/episode_reward/{name}" for name in self.reward_terms]
-        log_keys += ["/episode/distance_mean", "/episode/length_mean", "/episode/fall_fraction",
-                     "/episode/distance_max", "/solver/overflow_worlds_max"]
+        log_keys += [DISTANCE_MEAN, "/episode/length_mean", "/episode/fall_fraction", DISTANCE_MAX,
+                     "/solver/overflow_worlds_max"]
         self._log_buf = torch.zeros(len(log_keys), device=device)
         self._extras = {
             "time_outs": self._time_out_t,
@@ -201,6 +194,17 @@ class AnymalEnv(VecEnv):
         ]
 
     # ------------------------------------------------------------------------------------------
+    # The skill env contract
+
+    @classmethod
+    def from_config(cls, cfg: TrainConfig, skill_dim: int, device: str, settings: dict[str, Any]) -> AnymalEnv:
+        if settings:
+            raise ValueError(f"the {cls.kind} env takes its settings from the run's config, not {sorted(settings)}")
+        return cls(cfg.env, skill_dim=skill_dim, device=device, seed=cfg.seed)
+
+    @classmethod
+    def policy_dt(cls, cfg: TrainConfig, settings: dict[str, Any]) -> float:
+        return cfg.env.control.dt
 
     def settings(self) -> dict:
         """Nothing beyond the run's config: its ``EnvConfig`` describes this env whole."""
