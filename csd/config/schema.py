@@ -119,13 +119,11 @@ class ControlConfig:
     the numbers are the robot's (``robots/anymal_c.py``). A drive can then push a joint only a little
     past its velocity limit. "ideal" is a flat ±effort_limit clip at any speed, what csd did before.
 
-    Gains kp = 150 N·m/rad, kd = 5 N·m·s/rad (Newton's ANYmal-C walking example), not the framework
-    DC actuator's kp = 40: at the nominal stance the knees carry about 18 N·m, which kp = 40 meets only
-    by sagging about 0.45 rad, far from the stance the reward's nominal-pose and base-height terms ask
-    for (the measured comparison is in docs/TRAINING.md). The framework trains the ANYmal-C with its
-    LSTM actuator net, which holds the stance; kp = 150 is the stiff PD that does the same here. With
-    the knee's inertia plus armature the loop has a natural frequency of about 46 rad/s, so ωn·dt ≪ 2
-    keeps the explicit 400 Hz PD stable.
+    Gains kp = 150 N·m/rad, kd = 5 N·m·s/rad (Newton's ANYmal-C walking example), not the framework DC
+    actuator's kp = 40, which holds the knees' load at the nominal stance only by sagging until the shanks
+    touch the ground (measured in docs/TRAINING.md, with tools/gains.py). The framework trains the ANYmal-C
+    with its LSTM actuator net, which holds the stance; kp = 150 is the stiff PD that does the same here,
+    and keeps the explicit 400 Hz PD loop well inside its stability bound (docs/TRAINING.md).
     """
 
     action_scale: float = opt(0.5, "joint-position offset [rad] per unit action")
