@@ -19,8 +19,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from csd.config import ControlConfig, EnvConfig
 from csd.anymal_env import AnymalEnv
+from csd.config import ControlConfig, EnvConfig
 from kernels.rewards import TERMS
 
 
