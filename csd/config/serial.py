@@ -19,8 +19,9 @@ RETIRED: dict[type, tuple[str, ...]] = {PPOConfig: ("cuda_graphs", "overlap_upda
 
 LEGACY: dict[type, dict[str, Any]] = {ControlConfig: {"actuator": "ideal"}, EnvConfig: {"joint_vel_excess_max": 0.0}}
 """What a run whose config predates a field ran with, where that differs from today's default: the ideal
-drive, and the uncapped velocity-limit term. Reading a checkpoint's config (``legacy=True``) fills them in,
-so an old run resumes and evaluates as it was trained."""
+drive, and the uncapped velocity-limit term. Reading a stored run's config (a checkpoint's, a run directory's
+``config.json``) with ``legacy=True`` fills them in, so an old run resumes, evaluates and is described as it
+was trained."""
 
 
 def to_dict(cfg: Any) -> dict:
@@ -56,15 +57,16 @@ def from_dict(cls: type, data: dict, where: str = "", legacy: bool = False) -> A
     return cls(**kwargs)
 
 
-def load(cls: type, path: str | Path) -> Any:
-    """Read a JSON config file (the ``config.json`` a run writes is one)."""
+def load(cls: type, path: str | Path, legacy: bool = False) -> Any:
+    """Read a JSON config file (the ``config.json`` a run writes is one; ``legacy`` as in :func:`from_dict`, for a
+    run's own file, which is always written whole)."""
     p = existing_file(path, "config file")
     try:
         data = json.loads(p.read_text())
     except json.JSONDecodeError as e:
         raise ValueError(f"config file {p} is not valid JSON: {e}") from e
     try:
-        return from_dict(cls, data, where=str(p))
+        return from_dict(cls, data, where=str(p), legacy=legacy)
     except ValueError as e:
         if str(e).startswith(str(p)):  # unknown keys are reported under the file's name already
             raise

@@ -131,7 +131,7 @@ def read_curves(run_dir: str | Path, tags: tuple[str, ...] = CURVE_TAGS) -> dict
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     run_dir = Path(run_dir)
-    cfg = load(TrainConfig, run_dir / CONFIG)
+    cfg = load(TrainConfig, run_dir / CONFIG, legacy=True)
     events = sorted(run_dir.glob(EVENTS), key=lambda f: f.stat().st_mtime)
     if not events:
         raise FileNotFoundError(f"{run_dir}: no TensorBoard event file ({EVENTS})")
@@ -175,7 +175,7 @@ def provenance(run_dir: str | Path, curves: dict) -> dict:
     ``resumes.json``), a ``csd train`` command with the flags of its ``config.json`` that differ from the
     defaults, and how long and how fast it trained (``curves`` of :func:`read_curves`)."""
     run_dir = Path(run_dir)
-    cfg = load(TrainConfig, run_dir / CONFIG)
+    cfg = load(TrainConfig, run_dir / CONFIG, legacy=True)
     try:
         command = shlex.join(["csd", "train", *command_line(cfg)])
     except ValueError:
