@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from collections.abc import Sequence
+from typing import get_args, get_type_hints
 
 import numpy as np
 import torch
@@ -43,14 +44,14 @@ def measure(cfg: EnvConfig, steps: int, device: str, seed: int = 0) -> dict[str,
         env.step(zeros)
         if k >= steps - steps // 3:
             heights.append(joint_q[:, 2].mean().item())
-            sags.append((np.abs(joint_q[:, knee_cols].cpu().numpy() - knee_nom)).mean())
+            sags.append(np.abs(joint_q[:, knee_cols].cpu().numpy() - knee_nom).mean())
     out = {"base height [m]": float(np.mean(heights)), "knee sag [rad]": float(np.mean(sags))}
 
     env.reset()
     gen = torch.Generator(device=device).manual_seed(seed)
     speeds, terms, falls = [], torch.zeros(len(TERMS), device=device), 0.0
     for _ in range(steps):
-        _, reward, done, extras = env.step(torch.randn(env.num_envs, env.num_actions, generator=gen, device=device))
+        _, _, done, extras = env.step(torch.randn(env.num_envs, env.num_actions, generator=gen, device=device))
         speeds.append(joint_qd[:, qd_cols].abs().flatten().cpu())
         terms += wp.to_torch(env.d.terms).mean(0)
         falls += (done - extras["time_outs"]).sum().item()
@@ -81,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.gains", description=__doc__.split("\n\n")[0])
     p.add_argument("--kp", type=float, nargs="+", default=[150.0, 40.0], help="PD stiffnesses [N·m/rad] to compare")
     p.add_argument("--kd", type=float, default=ControlConfig.kd, help="PD damping [N·m·s/rad]")
-    p.add_argument("--actuator", choices=("dc", "ideal"), nargs="+", default=["dc"], help="drive models to compare")
+    p.add_argument("--actuator", choices=get_args(get_type_hints(ControlConfig)["actuator"]), nargs="+", default=["dc"], help="drive models to compare")
     p.add_argument("--num-envs", type=int, default=16, help="worlds")
     p.add_argument("--steps", type=int, default=150, help="policy steps of each rollout")
     p.add_argument("--device", default="cpu", help="cpu or cuda:N")
