@@ -1,5 +1,5 @@
 """The worlds ``csd play`` steps: the skills its controls ask for, one policy step at a time, and what a
-viewer plots of each step (base speed, intrinsic reward, distance to the goal)."""
+viewer shows of each step (base speed, intrinsic reward, distance to the goal; where each base is)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
@@ -42,12 +43,18 @@ class Controls:
 
 @dataclass(frozen=True)
 class Telemetry:
-    """One policy step, averaged over the worlds: base speed [m/s] (horizontal, base frame), the intrinsic reward
-    r_int of (s_t, s_t+1, z), and the distance [m] from the base to the goal (NaN outside goal mode)."""
+    """One policy step: averaged over the worlds, the base speed [m/s] (horizontal, base frame), the intrinsic
+    reward r_int of (s_t, s_t+1, z) and the distance [m] from the base to the goal (``None`` outside goal mode);
+    per world, which ones started over in it (``restarted``, bool (N,))."""
 
     speed: float
     intrinsic_reward: float
-    goal_distance: float
+    goal_distance: float | None
+    restarted: np.ndarray
+
+
+PLOTS = {"base speed [m/s]": "speed", "r_int": "intrinsic_reward", "distance to goal [m]": "goal_distance"}
+"""The live plots and the :class:`Telemetry` field each shows."""
 
 
 def open_policy(cfg: PlayConfig) -> tuple[LoadedRun, Objective]:
@@ -94,6 +101,8 @@ class Player:
         velocity = self.env.state_slices.get("base_lin_vel")
         self._velocity = (velocity.start, velocity.start + 2) if velocity is not None else None
         self.steps = 0
+        self.z = torch.zeros(self.env.num_envs, run.skill_dim, device=run.device)
+        """The skills in the observations the policy acted on at the last step, float (N, d)."""
         self.reset()
 
     @property
@@ -105,6 +114,11 @@ class Player:
         """Every world back to its spawn."""
         with torch.inference_mode():
             self.env.reset()
+
+    def base_positions(self) -> np.ndarray:
+        """Where every world's base is, float (N, 3) [m], in its own world's frame."""
+        p0 = self.run.position_columns[0]
+        return self.env.get_observations()["state"][:, p0:p0 + 3].cpu().numpy()
 
     def goal(self) -> torch.Tensor:
         """The goal of every world, float (N, 2 | 3): x, y [m] and, for 3-D skills with a heading, the yaw [rad]."""
@@ -142,7 +156,8 @@ class Player:
         obs = self.apply_controls()
         with torch.inference_mode():
             state, z = obs["state"].clone(), obs["skill"].clone()
-            _, _, _, extras = self.env.step(self.run.actor(obs))
+            self.z = obs["policy"][:, -self.run.skill_dim:].clone()
+            _, _, dones, extras = self.env.step(self.run.actor(obs))
             after = extras["next_state"]
             r_int = self.objective.intrinsic_reward(self.objective.embed(self.run.encoder, state, after), z)
             p0 = self.run.position_columns[0]
@@ -150,7 +165,7 @@ class Player:
                 speed = torch.linalg.vector_norm(after[:, self._velocity[0]:self._velocity[1]], dim=1)
             else:
                 speed = torch.linalg.vector_norm(after[:, p0:p0 + 2] - state[:, p0:p0 + 2], dim=1) / self.run.dt
-            distance = (torch.linalg.vector_norm(after[:, p0:p0 + 2] - self.goal()[:, :2], dim=1).mean()
-                        if self.controls.mode == "goal" else torch.tensor(math.nan))
+            distance = (float(torch.linalg.vector_norm(after[:, p0:p0 + 2] - self.goal()[:, :2], dim=1).mean())
+                        if self.controls.mode == "goal" else None)
         self.steps += 1
-        return Telemetry(float(speed.mean()), float(r_int.mean()), float(distance))
+        return Telemetry(float(speed.mean()), float(r_int.mean()), distance, dones.bool().cpu().numpy())

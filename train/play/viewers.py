@@ -1,9 +1,11 @@
 """Newton's viewers as ``csd play --viewer`` names them, each checked before the worlds are built, and what
-the scene draws besides the robots (the goals)."""
+the scene draws besides the robots (each base's trail, the goals)."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import io
 import ipaddress
 import socket
 import sys
@@ -24,6 +26,19 @@ CAMERA_PITCH_DEG, CAMERA_YAW_DEG, CAMERA_DISTANCE = -25.0, 45.0, 6.0
 """The camera's view of the worlds: pitch and yaw [deg], distance [m] beyond their extent."""
 ARROW = 0.5
 """[m] length of the goal yaw's arrow."""
+GROUND_LIFT = 0.02
+"""[m] above the ground for what the scene draws on it (trails, goal lines), so the grid does not hide it."""
+TRAIL_SECONDS, TRAIL_EVERY = 5.0, 5
+"""How far back [s] each base's trail reaches, and every how many policy steps it takes a point."""
+TRAIL_COLORS = ((0.12, 0.47, 0.71), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.40, 0.74),
+                (0.09, 0.75, 0.81), (0.89, 0.47, 0.76), (0.55, 0.34, 0.29), (0.50, 0.50, 0.50))
+"""One colour per world (world i: i mod 8), none of them the goal's orange."""
+LINE_WIDTH = 0.04
+"""Width of the trails and goal lines in Newton's units of ``log_lines`` (viser: 100 × that in pixels)."""
+OFF_FOR_LEGGED_ROBOTS = ("show_contact_normals", "show_contact_disks", "show_contact_forces", "show_triangles",
+                         "picking_enabled")
+"""Newton's display options that start on but mean nothing here: contact details without Show Contacts (off),
+cloth, and dragging a robot with the mouse."""
 
 
 def check_viewer(cfg: PlayConfig) -> None:
@@ -72,8 +87,9 @@ def make_viewer(cfg: PlayConfig, fps: int):
     if cfg.viewer == "viser":
         from newton.viewer import ViewerViser
 
-        viewer = ViewerViser(host=cfg.host, port=cfg.port, paused=cfg.paused, label="csd play", verbose=False,
-                             record_to_viser=cfg.record or None)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints its banner whatever verbose says
+            viewer = ViewerViser(host=cfg.host, port=cfg.port, paused=cfg.paused, label="csd play", verbose=False,
+                                 record_to_viser=cfg.record or None)
         if not is_loopback(cfg.host):
             print(f"csd play: --host {cfg.host} opens the viewer to the network: whoever reaches port "
                   f"{viewer.server.get_port()} there can watch and steer", file=sys.stderr)
@@ -95,6 +111,19 @@ def make_viewer(cfg: PlayConfig, fps: int):
     return ViewerNull(num_frames=sys.maxsize)
 
 
+def suit_legged_robots(viewer) -> None:
+    """Newton's display options as a legged robot needs them (:data:`OFF_FOR_LEGGED_ROBOTS` off); call after
+    ``set_model``, which sets them anew."""
+    for option in OFF_FOR_LEGGED_ROBOTS:
+        setattr(viewer, option, False)
+
+
+def world_offsets(viewer, world_count: int) -> np.ndarray:
+    """Where the viewer draws each world's origin, float (N, 3) [m]."""
+    offsets = viewer.world_offsets.numpy() if viewer.world_offsets is not None else np.zeros((world_count, 3))
+    return np.asarray(offsets, dtype=np.float32)[:world_count]
+
+
 def frame_worlds(viewer, offsets: np.ndarray) -> None:
     """Point the camera from above and behind at the middle of the worlds (``offsets`` (N, 3) [m]), far enough
     back to see them all."""
@@ -105,18 +134,60 @@ def frame_worlds(viewer, offsets: np.ndarray) -> None:
     viewer.set_camera(wp.vec3(*position.astype(np.float32)), CAMERA_PITCH_DEG, CAMERA_YAW_DEG)
 
 
-class GoalMarkers:
-    """The goal of every world drawn at the viewer's offset of that world: a disc of the reach radius, and an
-    arrow of the goal yaw where goals have one."""
+def _vec3s(viewer, points: np.ndarray) -> wp.array:
+    return wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=viewer.device)
 
-    def __init__(self, viewer, world_count: int) -> None:
-        self.viewer = viewer
-        offsets = viewer.world_offsets.numpy() if viewer.world_offsets is not None else np.zeros((world_count, 3))
-        self.offsets = np.asarray(offsets, dtype=np.float32)[:world_count]
+
+def on_ground(offsets: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Points in the view just above the ground at ``xy`` (N, ..., 2) [m] of each world drawn at ``offsets``
+    (N, 3), float (N, ..., 3)."""
+    xyz = np.concatenate((xy, np.full((*xy.shape[:-1], 1), GROUND_LIFT, dtype=xy.dtype)), axis=-1)
+    return xyz + offsets.reshape(len(offsets), *[1] * (xy.ndim - 2), 3)
+
+
+class Trails:
+    """Each world's base path over the last :data:`TRAIL_SECONDS` drawn on the ground, one colour per world, as
+    a fixed number of segments (a viewer updates them in place): the points it took, then the base now. A world
+    that starts over starts a new trail."""
+
+    def __init__(self, viewer, offsets: np.ndarray, dt: float, base: np.ndarray) -> None:
+        self.viewer, self.offsets = viewer, offsets
+        self._points = np.repeat(base[:, None, :2], max(2, round(TRAIL_SECONDS / (dt * TRAIL_EVERY))) + 1, axis=1)
+        self._taken = 0
+        n, k = self._points.shape[:2]
+        colors = np.array([TRAIL_COLORS[i % len(TRAIL_COLORS)] for i in range(n)], dtype=np.float32)
+        self._colors = _vec3s(viewer, np.repeat(colors, k - 1, axis=0))
+
+    def restart(self, base: np.ndarray, worlds: np.ndarray | None = None) -> None:
+        """Trails of ``worlds`` (bool (N,); all when ``None``) that start anew at ``base`` (N, 3)."""
+        worlds = slice(None) if worlds is None else worlds
+        self._points[worlds] = base[worlds, None, :2]
+
+    def step(self, base: np.ndarray, restarted: np.ndarray) -> None:
+        """The bases (N, 3) after a policy step in which the worlds ``restarted`` (bool (N,)) started over."""
+        self._taken += 1
+        if self._taken % TRAIL_EVERY == 0:
+            self._points[:, :-1] = self._points[:, 1:]
+        self._points[:, -1] = base[:, :2]
+        self.restart(base, restarted)
+
+    def draw(self) -> None:
+        where = on_ground(self.offsets, self._points)
+        self.viewer.log_lines("/trails", _vec3s(self.viewer, where[:, :-1].reshape(-1, 3)),
+                              _vec3s(self.viewer, where[:, 1:].reshape(-1, 3)), self._colors, width=LINE_WIDTH)
+
+
+class GoalMarkers:
+    """The goal of every world drawn at the viewer's offset of that world: a disc of the reach radius, a line to
+    it from the base, and an arrow of the goal yaw where goals have one."""
+
+    def __init__(self, viewer, offsets: np.ndarray) -> None:
+        self.viewer, self.offsets = viewer, offsets
         self._color = wp.array([wp.vec3(*GOAL_COLOR)], dtype=wp.vec3, device=viewer.device)
 
-    def draw(self, goal: np.ndarray | None) -> None:
-        """``goal`` (N, 2 | 3): x, y [m] (and yaw [rad]) per world; ``None`` hides them."""
+    def draw(self, goal: np.ndarray | None, base: np.ndarray) -> None:
+        """``goal`` (N, 2 | 3): x, y [m] (and yaw [rad]) per world, ``None`` hides them; ``base`` (N, 3): where
+        the bases are [m], each in its world."""
         hidden = goal is None
         n = len(self.offsets)
         g = np.zeros((n, 3), dtype=np.float32) if hidden else np.asarray(goal, dtype=np.float32)
@@ -128,8 +199,20 @@ class GoalMarkers:
         device = self.viewer.device
         self.viewer.log_shapes("/goal/disc", newton.GeoType.CYLINDER, (REACH_RADIUS, 0.005),
                                wp.array(pose, dtype=wp.transform, device=device), colors=self._color, hidden=hidden)
+        self.viewer.log_lines("/goal/line", _vec3s(self.viewer, on_ground(self.offsets, base[:, :2])),
+                              _vec3s(self.viewer, on_ground(self.offsets, g[:, :2])), GOAL_COLOR, width=LINE_WIDTH,
+                              hidden=hidden)
         if g.shape[1] == 3:
             start = where + np.array([0.0, 0.0, 0.02], dtype=np.float32)
             ends = start + ARROW * np.stack((np.cos(g[:, 2]), np.sin(g[:, 2]), np.zeros(n)), axis=1).astype(np.float32)
-            self.viewer.log_arrows("/goal/yaw", wp.array(start, dtype=wp.vec3, device=device),
-                                   wp.array(ends, dtype=wp.vec3, device=device), GOAL_COLOR, hidden=hidden)
+            self.viewer.log_arrows("/goal/yaw", _vec3s(self.viewer, start), _vec3s(self.viewer, ends), GOAL_COLOR,
+                                   hidden=hidden)
+
+
+def fold_display_options(viewer) -> None:
+    """Newton's Visualization folder of a ViewerViser, closed by default: it stays last in the panel, behind
+    csd's controls and plots. viser keeps the link from a control to its folder to itself, and Newton the
+    folder's handle."""
+    control = next(iter(viewer._viewer_option_handles.values()))
+    folder = viewer.server.gui._container_handle_from_uuid[control._impl.parent_container_id]
+    folder.expand_by_default = False
