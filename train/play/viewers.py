@@ -33,7 +33,7 @@ TRAIL_SECONDS, TRAIL_EVERY = 5.0, 5
 TRAIL_COLORS = ((0.12, 0.47, 0.71), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.40, 0.74),
                 (0.09, 0.75, 0.81), (0.89, 0.47, 0.76), (0.55, 0.34, 0.29), (0.50, 0.50, 0.50))
 """One colour per world (world i: i mod 8), none of them the goal's orange."""
-LINE_WIDTH = 0.04
+LINE_WIDTH = 0.06
 """Width of the trails and goal lines in Newton's units of ``log_lines`` (viser: 100 × that in pixels)."""
 OFF_FOR_LEGGED_ROBOTS = ("show_contact_normals", "show_contact_disks", "show_contact_forces", "show_triangles",
                          "picking_enabled")
@@ -165,11 +165,11 @@ class Trails:
 
     def step(self, base: np.ndarray, restarted: np.ndarray) -> None:
         """The bases (N, 3) after a policy step in which the worlds ``restarted`` (bool (N,)) started over."""
-        self._taken += 1
-        if self._taken % TRAIL_EVERY == 0:
-            self._points[:, :-1] = self._points[:, 1:]
         self._points[:, -1] = base[:, :2]
         self.restart(base, restarted)
+        self._taken += 1
+        if self._taken % TRAIL_EVERY == 0:  # the base now stays, and the next steps draw on from it
+            self._points[:, :-1] = self._points[:, 1:]
 
     def draw(self) -> None:
         where = on_ground(self.offsets, self._points)
