@@ -188,7 +188,8 @@ def test_plots_get_finite_values_against_sim_time_and_hide_the_distance_outside_
     window = round(PLOT_SECONDS / dt)
     times = (np.arange(600) + 1) * dt
     finite = np.isfinite(values[:, 0])
-    assert np.allclose(speed.data[0], times[finite][-window:]) and np.allclose(speed.data[1], values[finite, 0][-window:])
+    assert np.allclose(speed.data[0], times[finite][-window:])
+    assert np.allclose(speed.data[1], values[finite, 0][-window:])
     assert np.allclose(r_int.data[0], times[-window:]) and np.allclose(r_int.data[1], values[-window:, 1])
     for k in range(3):
         plots.add(12.0 + k * dt, Telemetry(0.1, 0.2, 2.0 - k, none))

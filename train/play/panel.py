@@ -140,7 +140,8 @@ class LivePlots:
 
     def __init__(self, gui, dt: float) -> None:
         self.gui = gui
-        self.folder = gui.add_folder("Plots", order=PLOTS_ORDER)
+        # The x axis named in the folder's title: an axis label would cost each chart a fifth of its height.
+        self.folder = gui.add_folder("Plots (x: sim time [s])", order=PLOTS_ORDER)
         self.samples = {name: deque(maxlen=max(2, round(PLOT_SECONDS / dt))) for name in PLOTS}
         self.charts: dict[str, object] = {}
 
