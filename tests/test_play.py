@@ -136,7 +136,7 @@ def test_trails_follow_each_base_and_start_over_with_its_world():
 
 def test_the_labels_say_what_the_worlds_are_asked_to_do():
     from train.play import Controls
-    from train.play.panel import describe_controls, world_skills
+    from train.play.panel import describe_controls, speed_text, world_skills
 
     def player(**prior):
         prior = {"discrete": False, "distribution": "gaussian", "width": 2, "radius": 2.0, **prior}
@@ -154,6 +154,7 @@ def test_the_labels_say_what_the_worlds_are_asked_to_do():
         ["skill 45°", "skill 135°", "skill -135°", "skill -45°"]
     assert world_skills(player(discrete=True, width=3), Controls(mode="spread")) == \
         ["skill 0", "skill 1", "skill 2", "skill 0"]
+    assert speed_text(9.6, 0.02) == "**9.6 steps/s**, 0.19× real time" and speed_text(None, 0.02) == "paused"
 
 
 class _Gui:

@@ -50,6 +50,13 @@ def describe_controls(player: Player, c: Controls) -> str:
     return f"skill {_degrees(c.direction_deg):.0f}°{length}{heading} in every world"
 
 
+def speed_text(steps_per_second: float | None, dt: float) -> str:
+    """The simulation's rate of policy steps of ``dt`` [s] (``None``: paused) against real time, in words."""
+    if steps_per_second is None:
+        return "paused"
+    return f"**{steps_per_second:.1f} steps/s**, {steps_per_second * dt:.2f}× real time"
+
+
 def world_skills(player: Player, c: Controls) -> list[str]:
     """The skill of each world in spread mode, in words."""
     n, prior = player.env.num_envs, player.prior
@@ -127,9 +134,7 @@ class Panel:
                         goal=goal + ((float(self.goal_yaw.value),) if self.goal_yaw is not None else ()))
 
     def show_speed(self, steps_per_second: float | None, dt: float) -> None:
-        """The simulation's rate of policy steps (``None``: paused) against real time's 1 / ``dt``."""
-        self.speed.content = ("paused" if steps_per_second is None else
-                              f"**{steps_per_second:.1f} steps/s**, {steps_per_second * dt:.2f}× real time")
+        self.speed.content = speed_text(steps_per_second, dt)
 
 
 class LivePlots:
