@@ -11,6 +11,7 @@ import pytest
 
 from csd import config as C
 from train.cli import build_parser
+from train.runner import apply_variant
 
 
 def _parse(argv: list[str]) -> C.TrainConfig:
@@ -31,8 +32,9 @@ def test_defaults_are_the_papers():
 
 
 def test_flags_are_kebab_case_leaf_names_and_override():
-    cfg = _parse(["--method", "lsd", "--skill-dim", "3", "--num-envs", "64", "--kp", "55.5", "--actor-hidden", "64", "32",
-                  "--no-terminate-on-base-contact", "--seed", "7"])
+    flags = ["--method", "lsd", "--skill-dim", "3", "--num-envs", "64", "--kp", "55.5", "--actor-hidden", "64", "32",
+             "--variant", "intrinsic-only", "--no-terminate-on-base-contact", "--seed", "7"]
+    cfg = _parse(flags)
     assert cfg.objective.method == "lsd"
     assert cfg.skill.skill_dim == 3
     assert cfg.env.num_envs == 64
@@ -42,6 +44,10 @@ def test_flags_are_kebab_case_leaf_names_and_override():
     assert cfg.seed == 7
     # untouched fields keep their defaults
     assert cfg.ppo.critic_hidden == C.PPOConfig().critic_hidden
+    # ... and what training runs keeps every flag given.
+    given = C.given_fields(C.TrainConfig, build_parser().parse_args(["train", *flags]))
+    assert apply_variant(cfg, given) == dataclasses.replace(cfg, env=dataclasses.replace(
+        cfg.env, reward_terms=(), reward_weights=()))
 
 
 def test_help_shows_each_flag_by_its_own_name():

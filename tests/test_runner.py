@@ -18,8 +18,8 @@ import torch.multiprocessing as mp
 from csd import config as C
 from csd.pointmass import PointMassEnv, PointMassSettings
 from csd.skills import SkillSampler
-from train.cli import main
-from train.runner import QUICK_CPU, SkillRunner, train, variant_env
+from train.cli import build_parser, main
+from train.runner import QUICK_CPU, SkillRunner, apply_variant, train, variant_preset
 
 EPISODE = 10
 ENVS = 16
@@ -79,7 +79,7 @@ def test_run_directory_holds_config_git_checkpoints_and_events(tmp_path):
     assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_2.pt", "model_3.pt"]
     assert C.load(C.TrainConfig, run / "config.json") == dataclasses.replace(
         _cfg(tmp_path / "run", iterations=3),
-        env=variant_env(C.EnvConfig(num_envs=ENVS, episode_length=EPISODE), "full"),  # the size of the env it ran
+        env=C.EnvConfig(num_envs=ENVS, episode_length=EPISODE),  # the size of the env it ran
     )
     git = json.loads((run / "git.json").read_text())
     assert set(git) == {"revision", "dirty"}
@@ -367,20 +367,70 @@ def test_max_minutes_stops_after_the_iteration_that_passes_it_with_a_checkpoint(
     assert torch.load(resumed / "model_4.pt", weights_only=False)["iter"] == 4
 
 
-def test_variants_derive_the_papers_ablations():
+def test_variants_preset_the_papers_ablations():
     env = C.EnvConfig()
-    full = variant_env(env, "full")
-    assert full.reward_terms == env.reward_terms and full.terminate_on_base_contact
-    bare = variant_env(env, "intrinsic-only")
-    assert bare.reward_terms == () and not bare.terminate_on_base_contact
-    term = variant_env(env, "termination")
-    assert term.reward_terms == () and term.terminate_on_base_contact
-    contact = variant_env(env, "contact-avoidance")
-    assert contact.reward_terms == ("collisions",) and contact.terminate_on_base_contact
-    assert contact.reward_weights == (dict(zip(env.reward_terms, env.reward_weights))["collisions"],)
-    assert variant_env(variant_env(env, "contact-avoidance"), "contact-avoidance") == contact
+    weights = dict(zip(env.reward_terms, env.reward_weights))
+    assert variant_preset(env, "full") == {"env.terminate_on_base_contact": True}
+    assert variant_preset(env, "intrinsic-only") == {
+        "env.reward_terms": (), "env.reward_weights": (), "env.terminate_on_base_contact": False}
+    assert variant_preset(env, "termination") == {
+        "env.reward_terms": (), "env.reward_weights": (), "env.terminate_on_base_contact": True}
+    assert variant_preset(env, "contact-avoidance") == {
+        "env.reward_terms": ("collisions",), "env.reward_weights": (weights["collisions"],),
+        "env.terminate_on_base_contact": True}
+    # Without the term configured, contact avoidance takes its default weight.
+    bare = dataclasses.replace(env, reward_terms=("energy",), reward_weights=(7.0,))
+    assert variant_preset(bare, "contact-avoidance")["env.reward_weights"] == (weights["collisions"],)
     with pytest.raises(ValueError, match="variant"):
-        variant_env(env, "everything")
+        variant_preset(env, "everything")
+
+
+@pytest.mark.parametrize("variant", ["full", "intrinsic-only", "termination", "contact-avoidance"])
+def test_a_variant_fills_in_only_the_fields_not_given(variant):
+    cfg = C.TrainConfig(variant=variant, env=C.EnvConfig(num_envs=3))
+    preset = variant_preset(cfg.env, variant)
+    applied = apply_variant(cfg, {"variant", "env.num_envs"})
+    assert applied.env.num_envs == 3
+    for path, value in preset.items():
+        assert getattr(applied.env, path.split(".")[-1]) == value, path
+    # A given field that agrees with the variant is kept, and so is every field the variant does not set.
+    agreeing = apply_variant(applied, {"variant", *preset})
+    assert agreeing == applied
+
+
+@pytest.mark.parametrize("variant, flags, says", [
+    ("full", ["--no-terminate-on-base-contact"], "--no-terminate-on-base-contact contradicts --variant full, "
+                                                 "which sets --terminate-on-base-contact"),
+    ("intrinsic-only", ["--terminate-on-base-contact"], "--terminate-on-base-contact contradicts --variant "
+                                                        "intrinsic-only, which sets --no-terminate-on-base-contact"),
+    ("termination", ["--reward-terms", "collisions", "--reward-weights", "2"],
+     "--reward-terms collisions --reward-weights 2.0 contradicts --variant termination, which sets --reward-terms "
+     "--reward-weights"),
+])
+def test_a_flag_that_contradicts_the_variant_stops_the_run_naming_both(tmp_path, point_mass_cli, capsys, variant,
+                                                                       flags, says):
+    variant_flags = [] if variant == "full" else ["--variant", variant]  # full is the default
+    assert main(["train", *FLAGS, *variant_flags, *flags, "--iterations", "1", "--run-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and says in err, err
+    assert point_mass_cli == [] and not list(tmp_path.iterdir())
+    # The same config and flags, given in code, are refused alike.
+    args = build_parser().parse_args(["train", *variant_flags, *flags])
+    cfg = dataclasses.replace(C.from_args(C.TrainConfig, args), run_dir=str(tmp_path), device="cpu")
+    with pytest.raises(ValueError, match="contradicts --variant"):
+        train(cfg, given=C.given_fields(C.TrainConfig, args))
+    assert point_mass_cli == []
+
+
+def test_the_variant_and_the_flags_that_agree_with_it_run_and_config_json_records_them(tmp_path, point_mass_cli):
+    assert main(["train", *FLAGS, "--variant", "intrinsic-only", "--no-terminate-on-base-contact",
+                 "--iterations", "1", "--run-dir", str(tmp_path / "a")]) == 0
+    env = C.load(C.TrainConfig, tmp_path / "a" / "config.json").env
+    assert (env.reward_terms, env.reward_weights, env.terminate_on_base_contact) == ((), (), False)
+    # A config file states the fields it holds, so a run's config.json repeats the run, variant and all.
+    assert main(["train", "--config", str(tmp_path / "a" / "config.json"), "--run-dir", str(tmp_path / "b")]) == 0
+    assert C.load(C.TrainConfig, tmp_path / "b" / "config.json") == dataclasses.replace(
+        C.load(C.TrainConfig, tmp_path / "a" / "config.json"), run_dir=str(tmp_path / "b"))
 
 
 def test_compute_returns_adds_the_intrinsic_reward_and_process_env_step_keeps_the_successor(tmp_path):

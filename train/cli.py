@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
+from pathlib import Path
 
 from csd import config as C
 
@@ -32,12 +34,12 @@ def _scene(args: argparse.Namespace) -> None:
 
 def _train(args: argparse.Namespace) -> None:
     from train.checkpoint import read_checkpoint, run_config
-    from train.runner import QUICK_CPU, train
+    from train.runner import train
 
     given = C.given_fields(C.TrainConfig, args)
     if args.config:
         base = C.load(C.TrainConfig, args.config)
-        given |= set(QUICK_CPU)  # the file gives every field
+        given |= C.stated_fields(C.TrainConfig, json.loads(Path(args.config).read_text()))
     elif args.resume:
         # The run's directory is the checkpoint's, wherever the run was started from.
         base = dataclasses.replace(run_config(read_checkpoint(args.resume, resumable=True), args.resume), run_dir="")

@@ -8,18 +8,18 @@ import dataclasses
 import torch
 
 from csd.checks import check_device
-from csd.config import TrainConfig, load, report_cpu_defaults
+from csd.config import TrainConfig, differences, load, report_cpu_defaults
 from csd.env_registry import build_env
 from csd.objectives import skill_prior
 from csd.skills import SkillSampler
 from tools import profile
-from train.runner import SkillRunner, variant_env
+from train.runner import SkillRunner, apply_variant
 
 
 def build_runner(cfg: TrainConfig, device: str) -> SkillRunner:
     """A runner on a new env of ``cfg`` (its variant applied) on ``device``, seeded and built as
     :func:`train.runner.train` builds them, with no run directory."""
-    cfg = dataclasses.replace(cfg, env=variant_env(cfg.env, cfg.variant), device=device)
+    cfg = dataclasses.replace(apply_variant(cfg, {path for path, _, _ in differences(TrainConfig(), cfg)}), device=device)
     torch.manual_seed(cfg.seed)
     env = build_env(cfg, device)
     sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), cfg.seed, env.device)

@@ -8,20 +8,22 @@ checkpoint's own config (only the :data:`RESUMABLE` fields may change), leaves `
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
+import functools
 import io
 import json
 import os
 from collections.abc import Collection
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import torch
 
 from csd.checks import check_device, writable_folder
-from csd.config import EnvConfig, TrainConfig, differences, flag, from_args, report_cpu_defaults, to_dict
+from csd.config import (EnvConfig, TrainConfig, differences, flag, flag_text, preset, report_cpu_defaults,
+                        to_dict)
 from csd.env_registry import DEFAULT_KIND, build_env
 from csd.objectives import skill_prior
 from csd.skill_env import SkillEnv
@@ -30,7 +32,7 @@ from train import run_dir as rd
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import SkillRunner
 
-__all__ = ["QUICK_CPU", "RESUMABLE", "SkillRunner", "resumed_config", "train", "variant_env"]
+__all__ = ["QUICK_CPU", "RESUMABLE", "SkillRunner", "apply_variant", "resumed_config", "train", "variant_preset"]
 
 QUICK_CPU = {"env.num_envs": 16, "iterations": 10}
 """The quick CPU run of ``--device auto`` without CUDA: these fields, where they were not given."""
@@ -38,48 +40,57 @@ RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "
 """The fields a resumed run may change (how long it runs, where, and how it checkpoints); the others are the run's."""
 
 
-def variant_env(env: EnvConfig, variant: str) -> EnvConfig:
-    """The env of one of the paper's ablations (appendix), derived from ``env``.
+def variant_preset(env: EnvConfig, variant: str) -> dict[str, Any]:
+    """The fields (dotted paths) that one of the paper's ablations (appendix) sets, given the run's ``env``.
 
-    * ``full``: every configured extrinsic term, termination on base contact;
+    * ``full``: termination on base contact (and every configured extrinsic term);
     * ``intrinsic-only``: no extrinsic terms, no termination;
     * ``termination``: no extrinsic terms, termination on base contact;
     * ``contact-avoidance``: termination and the ``collisions`` term alone (its configured weight, else
       the default).
     """
     if variant == "full":
-        return dataclasses.replace(env, terminate_on_base_contact=True)
-    if variant == "intrinsic-only":
-        return dataclasses.replace(env, reward_terms=(), reward_weights=(), terminate_on_base_contact=False)
-    if variant == "termination":
-        return dataclasses.replace(env, reward_terms=(), reward_weights=(), terminate_on_base_contact=True)
+        return {"env.terminate_on_base_contact": True}
+    if variant in ("intrinsic-only", "termination"):
+        return {"env.reward_terms": (), "env.reward_weights": (),
+                "env.terminate_on_base_contact": variant == "termination"}
     if variant == "contact-avoidance":
         weights = dict(zip(env.reward_terms, env.reward_weights))
         if "collisions" not in weights:
             default = EnvConfig()
             weights = dict(zip(default.reward_terms, default.reward_weights))
-        return dataclasses.replace(
-            env, reward_terms=("collisions",), reward_weights=(weights["collisions"],), terminate_on_base_contact=True
-        )
+        return {"env.reward_terms": ("collisions",), "env.reward_weights": (weights["collisions"],),
+                "env.terminate_on_base_contact": True}
     raise ValueError(f"TrainConfig.variant: unknown variant {variant!r}")
 
 
-def _resolve_device(cfg: TrainConfig, local_rank: int, given: Collection[str] | None = None,
-                    quick: bool = True) -> tuple[TrainConfig, str]:
+def apply_variant(cfg: TrainConfig, given: Collection[str]) -> TrainConfig:
+    """``cfg`` with its variant's preset (:func:`variant_preset`) in the fields not in ``given`` (dotted paths); a
+    given field that the variant sets otherwise is refused, in one line that names the variant and the flags."""
+    values = variant_preset(cfg.env, cfg.variant)
+    clashes = [(path, value, functools.reduce(getattr, path.split("."), cfg)) for path, value in values.items()]
+    clashes = [clash for clash in clashes if clash[0] in given and clash[1] != clash[2]]
+    if clashes:
+        given_flags = " ".join(flag_text(path.split(".")[-1], now) for path, _, now in clashes)
+        preset_flags = " ".join(flag_text(path.split(".")[-1], value) for path, value, _ in clashes)
+        raise ValueError(f"{given_flags} contradicts --variant {cfg.variant}, which sets {preset_flags}: drop the "
+                         "flag, or choose the --variant that has it")
+    return preset(cfg, values, given)[0]
+
+
+def _resolve_device(cfg: TrainConfig, local_rank: int, given: Collection[str], quick: bool = True
+                    ) -> tuple[TrainConfig, str]:
     """The device of ``cfg.device``; ``auto`` without CUDA (and ``quick``) also sets the :data:`QUICK_CPU`
-    fields that are not in ``given`` (dotted paths; ``None``: those that differ from the defaults)."""
+    fields that are not in ``given`` (dotted paths)."""
     if cfg.device != "auto":
         return cfg, check_device(cfg.device, "TrainConfig.device")
     if torch.cuda.is_available():
         return cfg, f"cuda:{local_rank}"
     if not quick:
         return cfg, "cpu"
-    if given is None:
-        given = {path for path, _, _ in differences(TrainConfig(), cfg)}
-    applied = {path: value for path, value in QUICK_CPU.items() if path not in given}
+    cfg, applied = preset(cfg, QUICK_CPU, given)
     report_cpu_defaults("no CUDA device: a quick CPU run", {flag(p.split(".")[-1]): v for p, v in applied.items()})
-    flags = argparse.Namespace(**{path.replace(".", "__"): value for path, value in applied.items()})
-    return from_args(TrainConfig, flags, cfg), "cpu"
+    return cfg, "cpu"
 
 
 def resumed_config(stored: TrainConfig, asked: TrainConfig, checkpoint: str | Path) -> TrainConfig:
@@ -108,21 +119,25 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
           given: Collection[str] | None = None, verbose: bool = False) -> Path:
     """Train (or resume) a run; returns its run directory.
 
-    ``env=None`` builds the ANYmal-C env of ``cfg`` (its variant applied, see :func:`variant_env`); a
-    given ``env`` (e.g. :class:`csd.pointmass.PointMassEnv`) is used as it is. Under torchrun
-    (WORLD_SIZE > 1) every rank trains its own worlds with seed ``cfg.seed + RANK``; rank 0 writes.
+    ``env=None`` builds the ANYmal-C env of ``cfg``; a given ``env`` (e.g. :class:`csd.pointmass.PointMassEnv`)
+    is used as it is. Under torchrun (WORLD_SIZE > 1) every rank trains its own worlds with seed ``cfg.seed + RANK``; rank 0 writes.
 
     ``resume``: a checkpoint, read and checked before anything is built; ``cfg`` must be its run's config
     but for the :data:`RESUMABLE` fields (:func:`resumed_config`), and the run directory is the
     checkpoint's unless ``cfg.run_dir`` names one. ``given``: the fields (dotted paths) the user set, which
-    the quick CPU run of ``device="auto"`` keeps (``None``: those that differ from the defaults).
+    the presets of a new run keep (``None``: those that differ from the defaults): the variant's
+    (:func:`apply_variant`, which refuses a given field it contradicts) and the quick CPU run's of
+    ``device="auto"``.
     ``verbose``: rsl-rl's description of the networks on stdout too (it always goes to ``networks.txt``).
     """
     rank = int(os.getenv("RANK", "0"))
     world_size = int(os.getenv("WORLD_SIZE", "1"))
     local_rank = int(os.getenv("LOCAL_RANK", "0")) if world_size > 1 else 0
+    if given is None:
+        given = {path for path, _, _ in differences(TrainConfig(), cfg)}
     cfg, device = _resolve_device(cfg, local_rank, given, quick=resume is None)
-    cfg = dataclasses.replace(cfg, env=variant_env(cfg.env, cfg.variant))
+    if resume is None:  # a resumed run's config is the one its start resolved
+        cfg = apply_variant(cfg, given)
     if env is not None:
         # The config describes the run's env truthfully, so that its checkpoints rebuild that env.
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(

@@ -5,15 +5,15 @@ command line generated from them (:mod:`csd.config.flags`), all importable from 
 A config file's errors name the file; every other error names the offending field.
 """
 
-from csd.config.flags import add_arguments, command_line, flag, from_args, given_fields, report_cpu_defaults
+from csd.config.flags import (add_arguments, command_line, flag, flag_text, from_args, given_fields,
+                              report_cpu_defaults)
 from csd.config.play import PlayConfig
 from csd.config.schema import (METHODS, ControlConfig, EnvConfig, ObjectiveConfig, PPOConfig, SceneConfig, SkillConfig,
                                TrainConfig)
-from csd.config.serial import LEGACY, RETIRED, differences, from_dict, load, to_dict
+from csd.config.serial import LEGACY, RETIRED, differences, from_dict, load, preset, stated_fields, to_dict
 
 __all__ = [
     "LEGACY", "METHODS", "RETIRED", "ControlConfig", "EnvConfig", "ObjectiveConfig", "PPOConfig", "PlayConfig",
-    "SceneConfig", "SkillConfig", "TrainConfig", "add_arguments", "command_line", "differences", "flag", "from_args",
-    "from_dict", "given_fields", "load",
-    "report_cpu_defaults", "to_dict",
+    "SceneConfig", "SkillConfig", "TrainConfig", "add_arguments", "command_line", "differences", "flag", "flag_text",
+    "from_args", "from_dict", "given_fields", "load", "preset", "report_cpu_defaults", "stated_fields", "to_dict",
 ]

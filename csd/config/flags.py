@@ -27,16 +27,24 @@ def command_line(cfg: Any, base: Any | None = None) -> list[str]:
     ``base``, they give ``cfg`` back. A ValueError names a field whose value no flag can give (an empty tuple)."""
     out: list[str] = []
     for path, _, value in differences(type(cfg)() if base is None else base, cfg):
-        name = flag(path.split(".")[-1])
-        if isinstance(value, bool):
-            out.append(name if value else "--no-" + name[2:])
-        elif isinstance(value, (list, tuple)):
-            if not value:
-                raise ValueError(f"{path} is empty, which {name} cannot say (it takes one value or more)")
-            out += [name, *map(str, value)]
-        else:
-            out += [name, str(value)]
+        if isinstance(value, (list, tuple)) and not value:
+            raise ValueError(f"{path} is empty, which {flag(path.split('.')[-1])} cannot say (it takes one value or more)")
+        out += flag_tokens(path.split(".")[-1], value)
     return out
+
+
+def flag_tokens(name: str, value: Any) -> list[str]:
+    """The command-line words that give the field ``name`` the value ``value`` (``--no-`` for false)."""
+    if isinstance(value, bool):
+        return [flag(name) if value else "--no-" + flag(name)[2:]]
+    if isinstance(value, (list, tuple)):
+        return [flag(name), *map(str, value)]
+    return [flag(name), str(value)]
+
+
+def flag_text(name: str, value: Any) -> str:
+    """:func:`flag_tokens` as one string, for messages (an empty list reads ``--name`` with nothing after it)."""
+    return " ".join(flag_tokens(name, value))
 
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:

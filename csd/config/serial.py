@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import typing
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any, get_origin
 
@@ -83,6 +84,34 @@ def leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...
             out += leaves(hint, prefix + (f.name,))
         else:
             out.append((prefix + (f.name,), f, hint))
+    return out
+
+
+def preset(cfg: Any, values: dict[str, Any], given: Collection[str]) -> tuple[Any, dict[str, Any]]:
+    """``cfg`` with each field of ``values`` ({dotted path: value}) that is not in ``given`` set to its value, and
+    the fields it set: a preset fills in what the user did not say and never overrides what they did."""
+    applied = {path: value for path, value in values.items() if path not in given}
+    data = to_dict(cfg)
+    for path, value in applied.items():
+        *parents, leaf = path.split(".")
+        node = data
+        for name in parents:
+            node = node[name]
+        node[leaf] = list(value) if isinstance(value, tuple) else value
+    return from_dict(type(cfg), data), applied
+
+
+def stated_fields(cls: type, data: dict) -> set[str]:
+    """The dotted paths of the leaf fields of ``cls`` that the nested dictionary ``data`` (a config file) states."""
+    out = set()
+    for path, _, _ in leaves(cls):
+        node = data
+        for name in path:
+            if not isinstance(node, dict) or name not in node:
+                break
+            node = node[name]
+        else:
+            out.add(".".join(path))
     return out
 
 
