@@ -1,8 +1,10 @@
 """Shared test fixtures: the repository root, the reference data directory, a quiet Warp, a 64-world
-ANYmal training runner and its rollout step, and a log of the torch ops a block dispatches."""
+ANYmal training runner, a stage timer that marks where each stage of its loop begins, and a log of the
+torch ops a block dispatches."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -46,43 +48,37 @@ def shared_dir() -> Path:
 
 @pytest.fixture
 def anymal_runner():
-    """``make(device)`` → ``(env, runner)``: a training runner on a 64-world ANYmal env with 8-step
-    episodes, its skill sampler set, as ``csd train`` builds them."""
+    """``make(device)`` → a training runner on a 64-world ANYmal env with 8-step episodes, built as
+    ``csd train`` builds one (:func:`train.skill_runner.build_run`); its env is ``runner.env``."""
 
     def make(device: str):
         from csd.config import EnvConfig, TrainConfig
-        from csd.env_registry import build_env
-        from csd.skills import SkillSampler
-        from train.runner import SkillRunner
+        from train.skill_runner import build_run
 
-        cfg = TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device=device)
-        env = build_env(cfg, device)
-        sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
-        env.set_skill_sampler(sampler)
-        return env, SkillRunner(env, cfg, None, device, sampler)
+        return build_run(TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device=device), device)
 
     return make
+
+
+class StageMarks:
+    """A runner's stage timer, and its algorithm's (``SkillRunner.learn``'s and ``SkillPPO``'s named stages): each
+    entry into a stage is noted in ``marks`` as ``(name, at())`` and passed to ``on_enter(name, count)``, where
+    ``count`` is how often that stage has been entered."""
+
+    def __init__(self, runner, at=lambda: None, on_enter=lambda name, count: None) -> None:
+        self.marks: list[tuple[str, object]] = []
+        self.counts: dict[str, int] = {}
+        self._at, self._on_enter = at, on_enter
+        runner.stage_timer = runner.alg.stage_timer = self
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        self.counts[name] = self.counts.get(name, 0) + 1
+        self.marks.append((name, self._at()))
+        self._on_enter(name, self.counts[name])
+        yield
 
 
 @pytest.fixture
-def rollout_step(anymal_runner):
-    """``make(device)`` → ``(step, obs, stats)``: the runner's rollout step on :func:`anymal_runner`'s env
-    (act → env.step → process_env_step → episode statistics, as ``SkillRunner.learn`` runs it), its
-    first observation and the episode statistics it adds to."""
-
-    def make(device: str):
-        from train.episodes import EpisodeStats
-
-        env, runner = anymal_runner(device)
-        stats = EpisodeStats()
-
-        def step(obs):
-            actions = runner.alg.act(obs)
-            obs, rewards, dones, extras = env.step(actions)
-            runner.alg.process_env_step(obs, rewards, dones, extras)
-            stats.add(extras["log"], dones)
-            return obs
-
-        return step, env.get_observations(), stats
-
-    return make
+def stage_marks() -> type[StageMarks]:
+    return StageMarks

@@ -45,9 +45,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     import torch
 
     from csd.config import TrainConfig, from_dict
-    from csd.env_registry import build_env
-    from csd.skills import SkillSampler
-    from train.runner import SkillRunner
+    from train.skill_runner import build_run
 
     run = tmp_path / "run"
     argv = ["train", "--device", "cpu", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run),
@@ -58,8 +56,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     assert json.loads((run / "git.json").read_text())["revision"]
     ckpt = run / "model_2.pt"
     assert ckpt.is_file()
-    env = build_env(cfg, "cpu")
-    runner = SkillRunner(env, cfg, None, "cpu", SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, "cpu"))
+    runner = build_run(cfg, "cpu")
     runner.load(ckpt)
     assert runner.current_learning_iteration == 2
     saved = torch.load(ckpt, weights_only=False)
@@ -73,7 +70,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
 
 
 def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tmp_path, capsys, monkeypatch):
-    import train.runner
+    import train.skill_runner
     from csd.checks import check_device
 
     assert check_device("cpu") == "cpu"
@@ -87,7 +84,7 @@ def test_a_device_this_machine_lacks_and_other_bad_flags_fail_before_any_work(tm
     assert not run_dir.exists()
     taken = tmp_path / "taken"
     taken.write_text("kept")
-    monkeypatch.setattr(train.runner, "build_env", lambda *a: pytest.fail("the env was built before the run directory was checked"))
+    monkeypatch.setattr(train.skill_runner, "build_env", lambda *a: pytest.fail("the env was built before the run directory was checked"))
     assert main(["train", "--device", "cpu", "--iterations", "1", "--run-dir", str(taken / "run")]) == 2
     assert f"TrainConfig.run_dir: cannot create {taken / 'run'}: {taken} is not a folder" in capsys.readouterr().err
     assert taken.read_text() == "kept"

@@ -285,16 +285,10 @@ def test_record_errors_name_the_flag(checkpoint, tmp_path, capsys, monkeypatch):
 
 @pytest.mark.slow
 def test_goal_on_anymal_with_recording(tmp_path):
-    from csd.env_registry import build_env
-    from csd.skills import SkillSampler
-    from train.runner import SkillRunner
+    from train.skill_runner import build_run
 
     cfg = _tiny_config(tmp_path / "run", 2, skill_dim=3)
-    env = build_env(cfg, "cpu")
-    sampler = SkillSampler(3, 5.0, 0, "cpu")
-    env.set_skill_sampler(sampler)
-    SkillRunner(env, cfg, tmp_path / "run", "cpu", sampler).save(tmp_path / "run" / "model_0.pt")
-    del env
+    build_run(cfg, "cpu", tmp_path / "run").save(tmp_path / "run" / "model_0.pt")
     goals = tmp_path / "goals.csv"
     goals.write_text("x,y,yaw\n1.0,0.0,1.57\n0.0,-1.0,0.0\n")
     out = tmp_path / "out"

@@ -10,7 +10,6 @@ graph per size.
 from __future__ import annotations
 
 import contextlib
-import io
 import itertools
 import math
 
@@ -24,8 +23,7 @@ from csd.fast_update import LR_MIN, WARMUP_STEPS, adaptive_learning_rate, mlp_fo
 from csd.objectives import skill_prior
 from csd.ppo import MEAN_LR
 from csd.pointmass import PointMassEnv
-from csd.skills import SkillSampler
-from train.runner import SkillRunner
+from train.skill_runner import SkillRunner, build_run
 
 ENVS = 16
 STEPS = 10
@@ -48,12 +46,9 @@ def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, tf32: bool =
 
 
 def _runner(cfg: C.TrainConfig, device: str) -> SkillRunner:
-    torch.manual_seed(0)
     prior = skill_prior(cfg.skill, cfg.objective.method)
     env = PointMassEnv(ENVS, episode_length=EPISODE, skill_dim=prior.width, device=device)
-    env.set_skill_sampler(SkillSampler.of(prior, 0, device))
-    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
-        runner = SkillRunner(env, cfg, None, device)
+    runner = build_run(cfg, device, env=env, seed=0)
     runner.alg.train_mode()
     return runner
 
@@ -377,7 +372,7 @@ def test_the_graphed_updates_are_queued_without_a_host_sync(anymal_runner):
     """The second update's PPO and encoder steps are queued with torch's sync debugging set to raise: a
     sync there would hold the encoder update's queueing until the PPO update has run, and so take away
     their overlap. (The first update captures its graphs.)"""
-    _, runner = anymal_runner("cuda:0")
+    runner = anymal_runner("cuda:0")
     alg, checked = runner.alg, []
 
     @contextlib.contextmanager

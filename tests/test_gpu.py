@@ -122,18 +122,25 @@ def test_a_loaded_state_continues_the_graphed_episodes():
         assert torch.equal(x[0]["policy"], y[0]["policy"]) and torch.equal(x[1], y[1]) and torch.equal(x[2], y[2])
 
 
-def test_the_collection_step_makes_no_host_sync(rollout_step):
-    """The rollout step with torch's sync debugging set to raise on any synchronising call (a `.item()`,
-    a device→host copy; the CPU twin in test_runner.py catches scalar reads only)."""
-    step, obs, stats = rollout_step("cuda:0")
-    with torch.inference_mode():
-        for _ in range(3):  # lazily built state (normaliser buffers, the first storage slot) outside the check
-            obs = step(obs)
-        torch.cuda.synchronize()
-        torch.cuda.set_sync_debug_mode("error")
-        try:
-            for _ in range(10):  # crosses an episode end (8 steps): resets and episode logs included
-                obs = step(obs)
-        finally:
+def test_the_rollout_makes_no_host_sync_before_its_finiteness_check(anymal_runner, stage_marks):
+    """``SkillRunner.learn``'s collection with torch's sync debugging set to raise on any synchronising call (a
+    `.item()`, a device→host copy; the CPU twin in test_runner.py catches scalar reads only), from the first
+    action to the rollout's one read, its finiteness check after the last step."""
+    runner = anymal_runner("cuda:0")
+    steps = runner.cfg["num_steps_per_env"]
+    assert steps > runner.env.max_episode_length  # the rollout crosses episode ends: resets and episode logs
+    runner.learn(1)  # lazily built state (normaliser buffers, the first storage slot) outside the check
+
+    def on_enter(name: str, count: int) -> None:
+        if name == "act" and count == 1:
+            torch.cuda.synchronize()
+            torch.cuda.set_sync_debug_mode("error")
+        elif name == "check_finite" and count == steps + 1:
             torch.cuda.set_sync_debug_mode("default")
-    assert stats.means()
+
+    marks = stage_marks(runner, on_enter=on_enter)
+    try:
+        runner.learn(1)
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert marks.counts["act"] == steps and marks.counts["check_finite"] == steps + 1

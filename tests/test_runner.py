@@ -20,6 +20,7 @@ from csd.pointmass import PointMassEnv, PointMassSettings
 from csd.skills import SkillSampler
 from train.cli import build_parser, main
 from train.runner import QUICK_CPU, SkillRunner, apply_variant, train, variant_preset
+from train.skill_runner import build_run
 
 EPISODE = 10
 ENVS = 16
@@ -52,7 +53,7 @@ def _env(skill_dim: int = 2) -> PointMassEnv:
 def point_mass_cli(monkeypatch):
     """`csd train` builds a point mass of its config's size (of class ``built.env_class``) instead of the ANYmal
     env; ``built`` lists the (num_envs, episode_length, skill_dim) of each env built."""
-    import train.runner
+    import train.skill_runner
 
     built = []
 
@@ -61,7 +62,7 @@ def point_mass_cli(monkeypatch):
         return built.env_class(cfg.env.num_envs, episode_length=cfg.env.episode_length, skill_dim=cfg.skill.skill_dim)
 
     built = type("Built", (list,), {"env_class": PointMassEnv})()
-    monkeypatch.setattr(train.runner, "build_env", build_env)
+    monkeypatch.setattr(train.skill_runner, "build_env", build_env)
     return built
 
 
@@ -466,25 +467,26 @@ _SCALAR_READS = (torch.ops.aten._local_scalar_dense.default, torch.ops.aten.is_n
                  torch.ops.aten.nonzero.default)
 
 
-def _scalar_reads(log) -> list[str]:
-    return [str(f) for f in log.funcs if f in _SCALAR_READS]
+def _scalar_reads(funcs: list) -> list[str]:
+    return [str(f) for f in funcs if f in _SCALAR_READS]
 
 
-def test_the_collection_step_reads_nothing_back_to_the_host(rollout_step, op_log):
-    """The CPU twin of the GPU test of the same step (which raises on every synchronising call): here the
-    scalar reads that would be host syncs on a GPU, so CI catches one added to the rollout loop."""
-    step, obs, stats = rollout_step("cpu")
-    with torch.inference_mode():
-        for _ in range(3):  # lazily built state outside the check, as in the GPU test
-            obs = step(obs)
-        with op_log() as log:
-            for _ in range(10):  # crosses an episode end: resets and episode logs included
-                obs = step(obs)
-    assert not _scalar_reads(log)
-    assert stats.means()
-    with op_log() as log:  # the check sees a read where there is one
-        float(obs["policy"].sum())
-    assert _scalar_reads(log) == ["aten._local_scalar_dense.default"]
+def test_the_rollout_reads_the_device_once(anymal_runner, stage_marks, op_log):
+    """``SkillRunner.learn``'s collection, on the CPU: the scalar reads that would be host syncs on a GPU, so CI
+    catches one added to the rollout loop (the GPU twin in test_gpu.py raises on every synchronising call). The
+    rollout's one read is its finiteness check, after the last step."""
+    runner = anymal_runner("cpu")
+    steps = runner.cfg["num_steps_per_env"]
+    assert steps > runner.env.max_episode_length  # the rollout crosses episode ends: resets and episode logs
+    runner.learn(1)  # lazily built state outside the check
+    with op_log() as log:
+        marks = stage_marks(runner, at=lambda: len(log.funcs)).marks
+        runner.learn(1)
+    returns = next(at for name, at in marks if name == "returns")
+    checks = [at for name, at in marks if name == "check_finite"]
+    assert len(checks) == steps + 1
+    assert not _scalar_reads(log.funcs[:checks[-1]])
+    assert _scalar_reads(log.funcs[checks[-1]:returns]) == ["aten.is_nonzero.default"]  # bool(finite)
 
 
 def test_actions_are_drawn_from_the_policy_gaussian_without_torch_normal(tmp_path, monkeypatch):
@@ -616,9 +618,7 @@ def test_random_episode_start_spreads_the_anymal_worlds_resets():
     cfg = C.TrainConfig(device="cpu", seed=1, env=C.EnvConfig(num_envs=8, episode_length=length),
                         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4))
     env = AnymalEnv(cfg.env, device="cpu")
-    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
-    env.set_skill_sampler(sampler)
-    runner = SkillRunner(env, cfg, None, "cpu", sampler)
+    runner = build_run(cfg, "cpu", env=env)
     view = env.episode_length_buf
     torch.manual_seed(0)
     runner.learn(0, init_at_random_ep_len=True)

@@ -9,22 +9,16 @@ import torch
 
 from csd.checks import check_device
 from csd.config import TrainConfig, differences, load, report_cpu_defaults
-from csd.env_registry import build_env
-from csd.objectives import skill_prior
-from csd.skills import SkillSampler
 from tools import profile
-from train.runner import SkillRunner, apply_variant
+from train.runner import apply_variant
+from train.skill_runner import SkillRunner, build_run
 
 
 def build_runner(cfg: TrainConfig, device: str) -> SkillRunner:
-    """A runner on a new env of ``cfg`` (its variant applied) on ``device``, seeded and built as
-    :func:`train.runner.train` builds them, with no run directory."""
+    """The run of ``cfg`` (its variant applied) on ``device`` as :func:`train.runner.train` builds it
+    (:func:`train.skill_runner.build_run`), with no run directory."""
     cfg = dataclasses.replace(apply_variant(cfg, {path for path, _, _ in differences(TrainConfig(), cfg)}), device=device)
-    torch.manual_seed(cfg.seed)
-    env = build_env(cfg, device)
-    sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), cfg.seed, env.device)
-    env.set_skill_sampler(sampler)
-    return SkillRunner(env, cfg, None, device, sampler)
+    return build_run(cfg, device)
 
 
 def run_from_args(a: argparse.Namespace) -> list[profile.Profile]:

@@ -8,10 +8,8 @@ checkpoint's own config (only the :data:`RESUMABLE` fields may change), leaves `
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
-import io
 import json
 import os
 from collections.abc import Collection
@@ -24,13 +22,11 @@ import torch
 from csd.checks import check_device, writable_folder
 from csd.config import (EnvConfig, TrainConfig, differences, flag, flag_text, preset, report_cpu_defaults,
                         to_dict)
-from csd.env_registry import DEFAULT_KIND, build_env
-from csd.objectives import skill_prior
+from csd.env_registry import DEFAULT_KIND
 from csd.skill_env import SkillEnv
-from csd.skills import SkillSampler
 from train import run_dir as rd
 from train.checkpoint import env_of, read_checkpoint, run_config
-from train.skill_runner import SkillRunner
+from train.skill_runner import SkillRunner, build_run
 
 __all__ = ["QUICK_CPU", "RESUMABLE", "SkillRunner", "apply_variant", "resumed_config", "train", "variant_preset"]
 
@@ -155,17 +151,10 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
         raise ValueError(f"run directory {run_dir} already holds checkpoints; resume from one or choose another run_dir")
     if rank == 0:
         writable_folder(run_dir, "TrainConfig.run_dir", create=False)
-    torch.manual_seed(seed)
-    if env is None:
-        kind, settings = env_of(loaded) if loaded is not None else (DEFAULT_KIND, {})
-        env = build_env(dataclasses.replace(cfg, seed=seed), device, kind, settings)
-    sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), seed, env.device)
-    env.set_skill_sampler(sampler)
-    networks = io.StringIO()
-    with contextlib.redirect_stdout(networks):  # rsl-rl prints the networks as it builds them
-        runner = SkillRunner(env, cfg, run_dir, device, sampler)
+    kind, settings = env_of(loaded) if loaded is not None else (DEFAULT_KIND, {})
+    runner = build_run(cfg, device, run_dir, env, kind, settings, seed)
     if verbose and rank == 0:
-        print(networks.getvalue(), end="")
+        print(runner.networks, end="")
     try:
         if resume is not None:
             runner.load(resume, loaded=loaded)
@@ -175,7 +164,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
             resumed = resume is not None
             rd.write_once(run_dir / rd.CONFIG, json.dumps(to_dict(cfg), indent=2) + "\n", keep=resumed)
             rd.write_once(run_dir / rd.GIT, json.dumps(rd.git_revision(), indent=2) + "\n", keep=resumed)
-            rd.write_once(run_dir / rd.NETWORKS, networks.getvalue(), keep=resumed)
+            rd.write_once(run_dir / rd.NETWORKS, runner.networks, keep=resumed)
             if resumed and remaining > 0:
                 changed = {path: [was, now] for path, was, now in differences(stored, cfg) if path != "run_dir"}
                 rd.record_resume(run_dir, {

@@ -4,11 +4,13 @@ TensorBoard scalars and checkpoints (what :func:`train.runner.train` runs)."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
@@ -16,6 +18,8 @@ from tqdm import tqdm
 
 from csd.config import TrainConfig, to_dict
 from csd.encoder import encoder_columns
+from csd.env_registry import DEFAULT_KIND, build_env
+from csd.objectives import skill_prior
 from csd.ppo import SkillPPO
 from csd.skill_env import SkillEnv
 from csd.skills import SkillSampler
@@ -92,6 +96,8 @@ class SkillRunner(OnPolicyRunner):
 
     alg: SkillPPO
     clock = staticmethod(time.monotonic)  # the wall clock max_minutes is measured by
+    networks: str = ""
+    """rsl-rl's description of the networks, where :func:`build_run` kept it."""
 
     def __init__(
         self, env: SkillEnv, cfg: TrainConfig, run_dir: Path | None, device: str, skill_sampler: SkillSampler | None = None
@@ -370,3 +376,24 @@ class SkillRunner(OnPolicyRunner):
                 self.env.load_state_dict(loaded["env_state"])
         return loaded["infos"]
 
+
+
+def build_run(cfg: TrainConfig, device: str, run_dir: Path | None = None, env: SkillEnv | None = None,
+              kind: str = DEFAULT_KIND, settings: dict[str, Any] | None = None, seed: int | None = None) -> SkillRunner:
+    """The run of ``cfg`` on ``device``, as ``csd train``, ``csd profile``, ``csd eval`` and the tests build it:
+    torch seeded with ``seed`` (default ``cfg.seed``), the env (``env``, else a new one of ``kind`` with
+    ``settings``, its reset randomisation seeded alike), its skill sampler of the run's prior (seeded alike) and
+    the runner (``run_dir``: where it writes; ``None``: nowhere). rsl-rl's description of the networks goes to
+    ``runner.networks``, not stdout.
+    """
+    seed = cfg.seed if seed is None else seed
+    torch.manual_seed(seed)
+    if env is None:
+        env = build_env(dataclasses.replace(cfg, seed=seed), device, kind, settings)
+    sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), seed, env.device)
+    env.set_skill_sampler(sampler)
+    networks = io.StringIO()
+    with contextlib.redirect_stdout(networks):  # rsl-rl prints the networks as it builds them
+        runner = SkillRunner(env, cfg, run_dir, device, sampler)
+    runner.networks = networks.getvalue()
+    return runner

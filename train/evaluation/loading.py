@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,12 +13,12 @@ from torch import nn
 import csd
 from csd.checks import check_device
 from csd.config import TrainConfig
-from csd.env_registry import DEFAULT_KIND, build_env
+from csd.env_registry import DEFAULT_KIND
 from csd.objectives import objective_class, skill_prior
 from csd.skill_env import SkillEnv
-from csd.skills import SkillPrior, SkillWriter
+from csd.skills import SkillPrior
 from train.checkpoint import env_of, read_checkpoint, run_config
-from train.skill_runner import SkillRunner
+from train.skill_runner import SkillRunner, build_run
 
 CPU_MAX_WORLDS = 64
 """Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
@@ -126,7 +124,7 @@ def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
 def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: int | None, kind: str,
            settings: dict) -> tuple[TrainConfig, SkillEnv, SkillRunner]:
     """The run's config with ``num_envs`` worlds and episodes of ``episode_length`` steps (defaults: the run's), an
-    env of ``kind`` and a runner of untrained networks on it."""
+    env of ``kind`` and a runner of untrained networks on it (:func:`train.skill_runner.build_run`)."""
     device = resolve_device(device)
     n = int(num_envs if num_envs is not None else cfg.env.num_envs)
     length = int(episode_length if episode_length is not None else cfg.env.episode_length)
@@ -134,12 +132,8 @@ def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: 
         raise ValueError(f"--num-envs and --steps must be > 0, got {n} and {length}")
     env_cfg = dataclasses.replace(cfg.env, num_envs=n, episode_length=length)
     cfg = dataclasses.replace(cfg, env=env_cfg, device=device)
-    env = build_env(cfg, device, kind, settings)
-    env.set_skill_sampler(SkillWriter(torch.zeros(n, skill_prior(cfg.skill, cfg.objective.method).width, device=device)))
-    # rsl-rl prints the networks when it builds them; evaluation output stays the results alone.
-    with contextlib.redirect_stdout(io.StringIO()):
-        runner = SkillRunner(env, cfg, None, device)
-    return cfg, env, runner
+    runner = build_run(cfg, device, kind=kind, settings=settings)
+    return cfg, runner.env, runner
 
 
 def _loaded(path: Path | None, cfg: TrainConfig, env: SkillEnv, runner: SkillRunner, iteration: int) -> LoadedRun:
