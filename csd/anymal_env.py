@@ -30,7 +30,7 @@ from tensordict import TensorDict
 
 from csd.checks import check_device
 from csd.config import EnvConfig, TrainConfig
-from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
+from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, ActionMeaning, SkillEnv
 from csd.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
@@ -89,6 +89,8 @@ class AnymalEnv(SkillEnv):
             )
         W = self.num_envs
         robot = s.robot
+        self.action_meaning = ActionMeaning("joint_position", tuple(float(q) for q in robot.nominal_q),
+                                            cfg.control.action_scale)
 
         c = cfg.control
         self.m = m = Model()

@@ -10,7 +10,6 @@ from typing import Any
 
 from csd.anymal_env import AnymalEnv
 from csd.config import TrainConfig
-from csd.objectives import skill_prior
 from csd.pointmass import PointMassEnv
 from csd.skill_env import SkillEnv
 
@@ -27,12 +26,12 @@ def env_class(kind: str) -> type[SkillEnv]:
     return ENVS[kind]
 
 
-def build_env(cfg: TrainConfig, device: str, kind: str = DEFAULT_KIND, settings: dict[str, Any] | None = None
-              ) -> SkillEnv:
-    """An env of ``kind`` with ``cfg.env.num_envs`` worlds, episodes of ``cfg.env.episode_length`` steps, z as
-    wide as the run's skill prior and (the ANYmal env) the reset randomisation seeded with ``cfg.seed``."""
-    cls = env_class(kind)
-    return cls.from_config(cfg, skill_prior(cfg.skill, cfg.objective.method).width, device, settings or {})
+def build_env(cfg: TrainConfig, device: str, skill_dim: int, kind: str = DEFAULT_KIND,
+              settings: dict[str, Any] | None = None) -> SkillEnv:
+    """An env of ``kind`` with ``cfg.env.num_envs`` worlds, episodes of ``cfg.env.episode_length`` steps, z of
+    ``skill_dim`` columns (the width of the run's skill prior, which the learning side chooses) and (the ANYmal
+    env) the reset randomisation seeded with ``cfg.seed``."""
+    return env_class(kind).from_config(cfg, skill_dim, device, settings or {})
 
 
 def policy_dt(cfg: TrainConfig, kind: str, settings: dict[str, Any]) -> float:

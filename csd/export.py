@@ -6,9 +6,10 @@ Files written by :func:`export` into one folder:
   the observation normaliser is inside (rsl-rl's ``as_onnx`` / ``as_jit``).
 * ``encoder.onnx`` / ``encoder.pt``: ``state`` (B, S) raw → ``latent`` (B, d).
 * ``goal_policy.onnx`` / ``goal_policy.pt``: (``policy_obs`` (B, P) without z, ``state`` (B, S), ``goal`` (B, 2 | 3)
-  x, y [m] (, yaw [rad])) → ``targets`` (B, A) = offset + scale · action; for the ANYmal the offset is the
-  nominal joint angles and the scale the action scale, so ``targets`` are joint position targets [rad] in
-  the canonical joint order. z_des is computed inside by :class:`csd.goal.GoalController`.
+  x, y [m] (, yaw [rad])) → ``targets`` (B, A) = offset + scale · action, what the env's actions command
+  (``csd.skill_env.ActionMeaning``): for the ANYmal the offset is the nominal joint angles and the scale the
+  action scale, so ``targets`` are joint position targets [rad] in the canonical joint order; for the point
+  mass a velocity [m/s]. z_des is computed inside by :class:`csd.goal.GoalController`.
 * ``export.json``: the dimensions, names, the skill radius, offset/scale, and the largest difference
   between onnxruntime and torch on random inputs of each ONNX file.
 
@@ -66,9 +67,9 @@ class ExportSpec:
         unit_length: the goal skills are unit vectors (see :class:`csd.goal.GoalController`).
         position_columns: (start, stop) of the base position in the state.
         quat_columns: (start, stop) of the base quaternion (x, y, z, w) in the state, or ``None``.
-        offset: (A,) offset of the targets; zeros for plain actions.
-        scale: scale of the targets; 1 for plain actions.
-        target_name: name of the controller's output (``joint_targets`` or ``actions``).
+        offset: (A,) offset of the targets (the env's ``ActionMeaning``: the nominal joint angles, or zeros).
+        scale: scale of the targets (the env's ``ActionMeaning``: the action scale [rad], or the speed [m/s]).
+        target_name: name of the controller's output (``joint_targets`` or ``velocity``).
     """
 
     policy_dim: int

@@ -7,7 +7,8 @@ import torch
 from rsl_rl.algorithms import PPO
 from torch import nn
 
-from csd.fast_update import MiniBatchStep, adaptive_learning_rate, mlp_forward
+from csd.fast_update import MiniBatchStep, adaptive_learning_rate
+from csd.mlp import mlp_forward
 
 
 class FastPolicyUpdate:

@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDict
 
 from csd.config import TrainConfig
-from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
+from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, ActionMeaning, SkillEnv
 from csd.skills import SkillHook
 
 
@@ -70,7 +70,7 @@ class PointMassEnv(SkillEnv):
     kind = "pointmass"
     position_field = "pos"
     heading_field = None
-    scene = None  # no Newton scene: nothing to record to USD, and the actions are no joint targets
+    scene = None  # no Newton scene: nothing to record to USD
 
     def __init__(
         self,
@@ -96,6 +96,8 @@ class PointMassEnv(SkillEnv):
         self.dt = settings.dt
         self.action_penalty = settings.action_penalty
         self.state_velocity = state_velocity
+        # The velocity before step's clip of each action to ±1 and cap of the speed at max_speed.
+        self.action_meaning = ActionMeaning("velocity", (0.0,) * dim, self.max_speed)
         self.state_slices = {"pos": slice(0, dim)} | ({"vel": slice(dim, 2 * dim)} if state_velocity else {})
         self.pos = torch.zeros(num_envs, dim, device=device)
         self.start_pos = torch.zeros(num_envs, dim, device=device)

@@ -46,7 +46,6 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.models import MLPModel
 from rsl_rl.modules import GaussianDistribution
 from rsl_rl.storage import RolloutStorage
-from torch import nn
 
 from csd.config import ObjectiveConfig, SkillConfig, from_dict
 from csd.encoder_update import EncoderUpdate

@@ -8,14 +8,15 @@ implement it; :mod:`csd.env_registry` builds one by its :attr:`SkillEnv.kind`.
 from __future__ import annotations
 
 from abc import abstractmethod
-from typing import TYPE_CHECKING, Any, ClassVar
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from csd.config import TrainConfig
-from csd.skills import SkillHook
+from csd.skills import SkillHook, SkillWriter
 
 if TYPE_CHECKING:
     from csd.scene import Scene
@@ -24,6 +25,23 @@ DISTANCE_MEAN = "/episode/distance_mean"
 """``extras["log"]`` key of the mean base xy distance [m] from spawn of the episodes that ended at this step."""
 DISTANCE_MAX = "/episode/distance_max"
 """``extras["log"]`` key of the largest of those distances [m]."""
+
+
+@dataclass(frozen=True)
+class ActionMeaning:
+    """What an env's actions command: ``offset + scale · action``, per action column.
+
+    Attributes:
+        target: ``"joint_position"``: joint position targets [rad] about a nominal pose (``offset``, the
+            canonical joint order), as Isaac Lab's ``JointPositionAction`` with its default offset; ``"velocity"``: a
+            velocity [m/s] (``offset`` zeros), which the env may still clip.
+        offset: (num_actions,) what a zero action commands.
+        scale: the command per unit action ([rad] or [m/s]).
+    """
+
+    target: Literal["joint_position", "velocity"]
+    offset: tuple[float, ...]
+    scale: float
 
 
 class SkillEnv(VecEnv):
@@ -57,8 +75,10 @@ class SkillEnv(VecEnv):
     """The column slice of each named field of the ``state`` observation."""
 
     scene: Scene | None
-    """The Newton scene the env steps; ``None`` for an env without one (nothing to record to USD, no joint
-    targets to export)."""
+    """The Newton scene the env steps; ``None`` for an env without one (nothing to record to USD)."""
+
+    action_meaning: ActionMeaning
+    """What the actions command (what an exported controller outputs)."""
 
     episode_length_buf: torch.Tensor
     """(num_envs,) integer: policy steps into each world's episode. A caller may write it in place (a fresh run
@@ -84,6 +104,12 @@ class SkillEnv(VecEnv):
         """Install ``fn(reset_mask, z)``, which writes new skills into ``z`` (num_envs, skill_dim) in place for the
         masked worlds; it is called for every world now (and the observations repacked) and for the worlds that
         reset after every step."""
+
+    def set_skills(self, z: torch.Tensor) -> TensorDict:
+        """Hold ``z`` (num_envs, skill_dim) as every world's skill, now and at every reset after, until
+        :meth:`set_skill_sampler` installs a hook again (evaluation); returns the observations with it."""
+        self.set_skill_sampler(SkillWriter(z))
+        return self.get_observations()
 
     @abstractmethod
     def reset(self) -> TensorDict:

@@ -347,3 +347,27 @@ def test_reset_starts_every_episode_again():
     q = wp.to_torch(env.scene.joint_q_2d)
     torch.testing.assert_close(q[:, 2], torch.full((2,), env.cfg.spawn_height))
     assert not torch.equal(q, first), "each reset draws a new spawn"
+
+
+def test_set_skills_holds_the_skills_through_resets():
+    """Evaluation's way in: every world takes its row of z at once (in the observations too), and a world that
+    resets keeps it."""
+    env = _env(num_envs=3)
+    z = torch.tensor([[1.0, -2.0], [3.0, 4.0], [-5.0, 0.5]])
+    obs = env.set_skills(z)
+    assert torch.equal(obs["skill"], z) and torch.equal(obs["policy"][:, -2:], z)
+    env.episode_length_buf[1] = env.max_episode_length - 1  # world 1 times out at the next step
+    obs, _, done, _ = env.step(torch.zeros(3, 12))
+    assert done.tolist() == [0.0, 1.0, 0.0]
+    assert torch.equal(obs["skill"], z) and torch.equal(env.reset()["skill"], z)
+
+
+def test_the_actions_are_the_joint_position_targets_they_declare(env):
+    """``action_meaning`` is what the PD loop tracks: q_target = offset + scale · action, canonical order."""
+    meaning = env.action_meaning
+    assert meaning.target == "joint_position" and meaning.scale == env.cfg.control.action_scale
+    assert meaning.offset == tuple(float(q) for q in env.scene.robot.nominal_q)
+    a = torch.rand(env.num_envs, 12, generator=torch.Generator().manual_seed(5)) * 2 - 1
+    env.step(a)
+    torch.testing.assert_close(wp.to_torch(env.d.q_target), torch.tensor(meaning.offset) + meaning.scale * a,
+                               rtol=0.0, atol=1e-6)

@@ -149,6 +149,10 @@ def test_export_command(checkpoint, tmp_path):
     assert main(["eval", "export", "--checkpoint", str(checkpoint), "--out", str(tmp_path)]) == 0
     info = json.loads((tmp_path / "export.json").read_text())
     assert max(info["onnx_max_abs_error"].values()) < 1e-5
+    # The point mass's actions command a velocity, which the goal-tracking controller outputs.
+    speed = PointMassEnv(1).max_speed
+    assert info["files"]["goal_policy"]["outputs"] == {"velocity": 2}
+    assert (info["target_offset"], info["target_scale"]) == ([0.0, 0.0], speed)
     for name in ("policy.onnx", "encoder.onnx", "goal_policy.onnx", "policy.pt", "encoder.pt", "goal_policy.pt"):
         assert (tmp_path / name).stat().st_size > 0
     slim = tmp_path / info["inference_checkpoint"]

@@ -19,7 +19,8 @@ from rsl_rl.modules import MLP
 
 from csd import config as C
 from csd.encoder import SkillEncoder
-from csd.fast_update import LR_MIN, WARMUP_STEPS, adaptive_learning_rate, mlp_forward
+from csd.fast_update import LR_MIN, WARMUP_STEPS, adaptive_learning_rate
+from csd.mlp import mlp_forward
 from csd.objectives import skill_prior
 from csd.ppo import MEAN_LR
 from csd.pointmass import PointMassEnv

@@ -24,6 +24,7 @@ from csd import config as C
 from csd.objectives import skill_prior
 from csd.pointmass import PointMassEnv, PointMassSettings
 from train.runner import SkillRunner, train
+from train.skill_runner import build_run
 
 EPISODE = 50
 ITERATIONS = 80
@@ -87,12 +88,12 @@ def trained(tmp_path_factory):
 def _rollout(cfg: C.TrainConfig, skills: torch.Tensor) -> tuple[torch.Tensor, SkillRunner]:
     """The states s_0 … s_N (M, N + 1, S) of deterministic episodes with ``skills`` (M, width), and the runner."""
     env = _env(cfg, skills.shape[0])
-    env.set_skill_sampler(lambda mask, z: z.copy_(torch.where(mask[:, None], skills, z)))
-    runner = SkillRunner(env, cfg, None, "cpu")
+    runner = build_run(cfg, "cpu", env=env)
     runner.load(Path(cfg.run_dir) / f"model_{cfg.iterations}.pt", load_cfg={"actor": True, "encoder": True})
     policy = runner.get_inference_policy()
     with torch.inference_mode():
-        obs = env.reset()
+        env.reset()
+        obs = env.set_skills(skills)
         states = [obs["state"].clone()]
         for _ in range(EPISODE):
             obs, _, _, extras = env.step(policy(obs))

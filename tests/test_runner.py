@@ -57,7 +57,7 @@ def point_mass_cli(monkeypatch):
 
     built = []
 
-    def build_env(cfg, device, kind="anymal", settings=None):
+    def build_env(cfg, device, skill_dim, kind="anymal", settings=None):
         built.append((cfg.env.num_envs, cfg.env.episode_length, cfg.skill.skill_dim))
         return built.env_class(cfg.env.num_envs, episode_length=cfg.env.episode_length, skill_dim=cfg.skill.skill_dim)
 

@@ -387,10 +387,11 @@ def build_run(cfg: TrainConfig, device: str, run_dir: Path | None = None, env: S
     ``runner.networks``, not stdout.
     """
     seed = cfg.seed if seed is None else seed
+    prior = skill_prior(cfg.skill, cfg.objective.method)
     torch.manual_seed(seed)
     if env is None:
-        env = build_env(dataclasses.replace(cfg, seed=seed), device, kind, settings)
-    sampler = SkillSampler.of(skill_prior(cfg.skill, cfg.objective.method), seed, env.device)
+        env = build_env(dataclasses.replace(cfg, seed=seed), device, prior.width, kind, settings)
+    sampler = SkillSampler.of(prior, seed, env.device)
     env.set_skill_sampler(sampler)
     networks = io.StringIO()
     with contextlib.redirect_stdout(networks):  # rsl-rl prints the networks as it builds them

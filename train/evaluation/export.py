@@ -14,6 +14,8 @@ from train.evaluation.rollouts import write_json
 INFERENCE_KEYS = ("actor_state_dict", "encoder_state_dict", "lagrange_state_dict", "iter", "infos", "csd", "config",
                   "env", "env_cfg")
 """What ``csd eval`` reads of a checkpoint (the critic, optimiser and random states are for training only)."""
+OUTPUT_NAMES = {"joint_position": "joint_targets", "velocity": "velocity"}
+"""The goal-tracking controller's output, by what the env's actions command (``ActionMeaning.target``)."""
 
 
 def inference_checkpoint(src: str | Path, dst: str | Path) -> Path:
@@ -28,19 +30,15 @@ def inference_checkpoint(src: str | Path, dst: str | Path) -> Path:
 
 def export_run(run: LoadedRun, out: Path) -> dict:
     """ONNX + TorchScript of the policy, φ and the goal-tracking controller (see :mod:`csd.export`), and the
-    inference checkpoint (``inference.pt``, :func:`inference_checkpoint`). An env with a Newton scene takes
-    joint position targets about its robot's nominal pose; the controller outputs those targets."""
+    inference checkpoint (``inference.pt``, :func:`inference_checkpoint`). The controller outputs what the env's
+    actions command (:attr:`csd.skill_env.SkillEnv.action_meaning`): joint position targets, or a velocity."""
     from csd.export import ExportSpec, export
 
     require_latent_space(run.config, run.path)
-    scene = run.env.scene
-    if scene is not None:
-        offset = tuple(float(q) for q in scene.robot.nominal_q)
-        scale, name = run.config.env.control.action_scale, "joint_targets"
-    else:
-        offset, scale, name = (0.0,) * int(run.env.num_actions), 1.0, "actions"
+    meaning = run.env.action_meaning
     spec = ExportSpec(run.policy_dim, int(run.env.get_observations()["state"].shape[-1]), run.skill_dim, run.radius,
-                      run.position_columns, run.quat_columns, offset, scale, name, run.prior.distribution == "sphere")
+                      run.position_columns, run.quat_columns, meaning.offset, meaning.scale, OUTPUT_NAMES[meaning.target],
+                      run.prior.distribution == "sphere")
     info = export(run.actor, run.encoder, spec, out)
     info |= run.describe()
     info["inference_checkpoint"] = inference_checkpoint(run.path, out / "inference.pt").name

@@ -11,23 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tensordict import TensorDict
 from tqdm import tqdm
 
 from csd.goal import yaw_of_quat
-from csd.skill_env import SkillEnv
-from csd.skills import SkillWriter
 from train.evaluation.loading import LoadedRun
 
 SkillFn = Callable[[int, torch.Tensor], torch.Tensor | None]
 """``fn(step, state)`` → the skills (N, d) to use from this step on, or ``None`` to keep the current ones."""
-
-
-def set_skills(env: SkillEnv, writer: SkillWriter, z: torch.Tensor) -> TensorDict:
-    """Write ``z`` (N, d) into every world's skill and return the re-packed observations."""
-    writer.z = z
-    env.set_skill_sampler(writer)
-    return env.get_observations()
 
 
 class UsdRecorder:
@@ -107,7 +97,6 @@ def rollout(run: LoadedRun, steps: int, skill_fn: SkillFn, recorder: UsdRecorder
     """One episode of ``steps`` policy steps in every world from a fresh reset; ``skill_fn`` sets the skills;
     ``bar`` advances by one per step."""
     env, N = run.env, run.env.num_envs
-    writer = SkillWriter(torch.zeros(N, run.skill_dim, device=run.device))
     with torch.inference_mode():
         env.reset()
         obs = env.get_observations()
@@ -119,7 +108,7 @@ def rollout(run: LoadedRun, steps: int, skill_fn: SkillFn, recorder: UsdRecorder
         for t in range(steps):
             z = skill_fn(t, obs["state"])
             if z is not None:
-                obs = set_skills(env, writer, z)
+                obs = env.set_skills(z)
             skills.append(obs["skill"].clone())
             obs, _, dones, extras = env.step(run.actor(obs))
             states.append(extras["next_state"].clone())

@@ -17,11 +17,9 @@ from csd.config import TrainConfig
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
 from csd.objectives import Objective, make_objective
-from csd.skills import SkillWriter
 from train.checkpoint import read_checkpoint, run_config
 from train.evaluation.loading import (SHIPPED_POLICY, LoadedRun, load_run, require_latent_space, resolve_device,
                                       untrained_run)
-from train.evaluation.rollouts import set_skills
 
 
 @dataclass(frozen=True)
@@ -90,7 +88,6 @@ class Player:
                                                run.quat_columns if self.has_heading else None, run.radius,
                                                run.prior.distribution == "sphere")
                                 if run.latent_space else None)
-        self._writer = SkillWriter(torch.zeros(self.env.num_envs, run.skill_dim, device=run.device))
         velocity = self.env.state_slices.get("base_lin_vel")
         self._velocity = (velocity.start, velocity.start + 2) if velocity is not None else None
         self.steps = 0
@@ -135,7 +132,7 @@ class Player:
     def apply_controls(self) -> TensorDict:
         """Write the skills of :attr:`controls` into every world and return the observations the policy acts on."""
         with torch.inference_mode():
-            return set_skills(self.env, self._writer, self.skills(self.env.get_observations()["state"]))
+            return self.env.set_skills(self.skills(self.env.get_observations()["state"]))
 
     def step(self) -> Telemetry:
         """One policy step of every world under :attr:`controls`."""
