@@ -7,7 +7,7 @@ Files written by :func:`export` into one folder:
 * ``encoder.onnx`` / ``encoder.pt``: ``state`` (B, S) raw → ``latent`` (B, d).
 * ``goal_policy.onnx`` / ``goal_policy.pt``: (``policy_obs`` (B, P) without z, ``state`` (B, S), ``goal`` (B, 2 | 3)
   x, y [m] (, yaw [rad])) → ``targets`` (B, A) = offset + scale · action, what the env's actions command
-  (``csd.skill_env.ActionMeaning``): for the ANYmal the offset is the nominal joint angles and the scale the
+  (``csd.env.contract.ActionMeaning``): for the ANYmal the offset is the nominal joint angles and the scale the
   action scale, so ``targets`` are joint position targets [rad] in the canonical joint order; for the point
   mass a velocity [m/s]. z_des is computed inside by :class:`csd.goal.GoalController`.
 * ``export.json``: the dimensions, names, the skill radius, offset/scale, and the largest difference

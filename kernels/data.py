@@ -1,6 +1,6 @@
 """The per-world buffers the kernels read and write, each field's shape, dtype and SI units written once here.
 
-:func:`kernels.model.launch` binds a kernel's ``<field>_in`` / ``_inout`` / ``_out`` argument to the field of
+:func:`kernels.constants.launch` binds a kernel's ``<field>_in`` / ``_inout`` / ``_out`` argument to the field of
 that name of a :class:`Data` or an :class:`Observations`. Every array is allocated once and never rebound (a
 captured CUDA graph replays on the same pointers), so both classes are frozen; the kernels write into the
 arrays. Rows are worlds (``world_count``); joint columns are in the canonical order (LF, RF, LH, RH × HAA,

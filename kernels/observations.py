@@ -30,7 +30,7 @@ function, so the two can never disagree.
 import warp as wp
 
 from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
-from kernels.model import Model, launch
+from kernels.constants import Model, launch
 
 Fields = tuple[tuple[str, int], ...]
 

@@ -7,7 +7,7 @@ Canonical joint order on the action side; Newton's columns of ``joint_q`` / ``jo
 import warp as wp
 
 from kernels.layout import NUM_JOINTS
-from kernels.model import Model, launch
+from kernels.constants import Model, launch
 
 
 @wp.kernel

@@ -12,7 +12,7 @@ The kernel writes Newton's joint coordinates only; the caller still runs forward
 import warp as wp
 
 from kernels.layout import NUM_JOINTS
-from kernels.model import Model, launch
+from kernels.constants import Model, launch
 
 
 @wp.kernel

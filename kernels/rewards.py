@@ -32,7 +32,7 @@ term scores 0 so one diverged world cannot poison a PPO batch; terminations coun
 import warp as wp
 
 from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
-from kernels.model import Model, launch
+from kernels.constants import Model, launch
 
 TERMS: tuple[str, ...] = (
     "collisions",

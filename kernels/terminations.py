@@ -8,7 +8,7 @@ that ran out of time *without* terminating, so rsl-rl bootstraps exactly the tru
 import warp as wp
 
 from kernels.layout import BASE_GROUP
-from kernels.model import Model, launch
+from kernels.constants import Model, launch
 
 
 @wp.kernel

@@ -10,7 +10,7 @@ import torch
 import warp as wp
 
 from csd.config import ControlConfig, EnvConfig
-from csd.anymal_env import AnymalEnv
+from csd.env.anymal import AnymalEnv
 from kernels import observations as obs_k
 from kernels import rewards
 

@@ -1,4 +1,4 @@
-"""The env registry builds each kind of :class:`csd.skill_env.SkillEnv` from a run's config; the point mass keeps
+"""The env registry builds each kind of :class:`csd.env.contract.SkillEnv` from a run's config; the point mass keeps
 the contract as the ANYmal env does (tests/test_env.py)."""
 
 from __future__ import annotations
@@ -7,11 +7,11 @@ import pytest
 
 import torch
 
-from csd.anymal_env import AnymalEnv
+from csd.env.anymal import AnymalEnv
 from csd.config import EnvConfig, TrainConfig
-from csd.env_registry import DEFAULT_KIND, ENVS, build_env, env_class, policy_dt
-from csd.pointmass import PointMassEnv
-from csd.skill_env import SkillEnv
+from csd.env.registry import DEFAULT_KIND, ENVS, build_env, env_class, policy_dt
+from csd.env.pointmass import PointMassEnv
+from csd.env.contract import SkillEnv
 
 
 def test_the_kinds_checkpoints_name_build_their_envs():

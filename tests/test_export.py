@@ -11,7 +11,7 @@ import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from csd.encoder import SkillEncoder
+from csd.learn.encoder import SkillEncoder
 from csd.export import ExportSpec, export
 from csd.goal import GoalController
 from kernels.observations import POLICY_DIM, STATE_DIM, STATE_FIELDS, slices

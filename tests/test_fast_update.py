@@ -18,12 +18,12 @@ import torch
 from rsl_rl.modules import MLP
 
 from csd import config as C
-from csd.encoder import SkillEncoder
-from csd.fast_update import LR_MIN, WARMUP_STEPS, adaptive_learning_rate
-from csd.mlp import mlp_forward
-from csd.objectives import skill_prior
-from csd.ppo import MEAN_LR
-from csd.pointmass import PointMassEnv
+from csd.learn.encoder import SkillEncoder
+from csd.learn.sync_free import LR_MIN, WARMUP_STEPS, adaptive_learning_rate
+from csd.learn.mlp import mlp_forward
+from csd.learn.objectives import skill_prior
+from csd.learn.skill_ppo import MEAN_LR
+from csd.env.pointmass import PointMassEnv
 from train.skill_runner import SkillRunner, build_run
 
 ENVS = 16
@@ -332,7 +332,7 @@ def test_cuda_graphs_match_the_stock_path(method, schedule, desired_kl, monkeypa
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 def test_a_graphed_step_replays_one_capture_per_mini_batch_size_as_the_eager_step_runs():
-    from csd.fast_update import MiniBatchStep, fused_adam
+    from csd.learn.sync_free import MiniBatchStep, fused_adam
 
     torch.manual_seed(0)
     layers = {name: torch.nn.Linear(4, 3).cuda() for name in ("eager", "graphed")}
@@ -398,7 +398,7 @@ def test_the_graphed_updates_are_queued_without_a_host_sync(anymal_runner):
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 def test_a_step_that_cannot_be_captured_runs_eagerly_and_random_draws_still_work():
-    from csd.fast_update import MiniBatchStep, fused_adam
+    from csd.learn.sync_free import MiniBatchStep, fused_adam
 
     torch.manual_seed(0)
     weights = {name: torch.nn.Linear(4, 1).cuda() for name in ("eager", "fallback")}

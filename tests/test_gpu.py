@@ -8,7 +8,7 @@ import torch
 import warp as wp
 
 from csd.config import EnvConfig
-from csd.anymal_env import AnymalEnv
+from csd.env.anymal import AnymalEnv
 from kernels import observations as obs_k
 
 pytestmark = [pytest.mark.gpu, pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")]

@@ -3,7 +3,7 @@
 * a kernels module imports only warp, dataclasses and the kernels package;
 * every ``@wp.kernel`` is private and launched by exactly one public host function of its module;
 * a kernel takes buffers named ``<field>_in``, ``<field>_inout``, ``<field>_out``, inputs before outputs;
-  one that ``kernels.model.launch`` binds by name takes the run's constants ``m: Model`` first, and each of
+  one that ``kernels.constants.launch`` binds by name takes the run's constants ``m: Model`` first, and each of
   its buffers is a field of ``kernels/data.py``'s ``Data`` or ``Observations``;
 * every field there states its shape and SI units (``(world_count, ...)``, ``[...]``) in its docstring, once;
 * every public launcher documents each of its arguments under ``Args:``.
@@ -116,7 +116,7 @@ def test_every_buffer_field_states_its_shape_and_units():
 
 _GOOD = '''
 import warp as wp
-from kernels.model import Model, launch
+from kernels.constants import Model, launch
 
 @wp.kernel
 def _k(m: Model, x_in: wp.array(dtype=float), y_out: wp.array(dtype=float)):

@@ -8,7 +8,7 @@ import pytest
 import warp as wp
 
 from kernels.data import Observations
-from kernels.model import Model
+from kernels.constants import Model
 from kernels.observations import (
     CRITIC_DIM,
     CRITIC_FIELDS,

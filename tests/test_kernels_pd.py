@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.model import Model
+from kernels.constants import Model
 from kernels.pd import action_to_target, pd_torques
 
 W = 7

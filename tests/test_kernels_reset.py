@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from kernels.model import Model
+from kernels.constants import Model
 from kernels.reset import reset_worlds
 
 W = 7

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.model import Model
+from kernels.constants import Model
 from kernels.rewards import NUM_TERMS, TERMS, compute_rewards, weight_vector
 
 W = 7

@@ -66,7 +66,7 @@ def _policy_width(checkpoint) -> int:
 
 def test_compare_xy_draws_every_run_on_one_shared_scale(tmp_path, capsys):
     from csd import config as C
-    from csd.pointmass import PointMassEnv
+    from csd.env.pointmass import PointMassEnv
     from train.runner import train
 
     checkpoints = []

@@ -192,7 +192,7 @@ def test_a_recording_is_written_and_reads_back(tmp_path, capsys):
 
 def test_3d_skills_take_the_heading_and_goals_their_yaw():
     from csd.config import SkillConfig, TrainConfig
-    from csd.objectives import make_objective
+    from csd.learn.objectives import make_objective
     from train.evaluation.loading import untrained_run
     from train.play import Controls, Player
 

@@ -16,8 +16,8 @@ import torch
 import torch.multiprocessing as mp
 
 from csd import config as C
-from csd.pointmass import PointMassEnv, PointMassSettings
-from csd.skills import SkillSampler
+from csd.env.pointmass import PointMassEnv, PointMassSettings
+from csd.env.skills import SkillSampler
 from train.cli import build_parser, main
 from train.runner import QUICK_CPU, SkillRunner, apply_variant, train, variant_preset
 from train.skill_runner import build_run
@@ -101,7 +101,7 @@ def test_every_iteration_logs_its_losses_at_its_own_step(tmp_path):
 
 
 def test_a_non_finite_encoder_update_raises_before_any_checkpoint(tmp_path, monkeypatch):
-    from csd.objectives import objective_class
+    from csd.learn.objectives import objective_class
 
     ours = objective_class("ours")
     loss = ours.encoder_loss
@@ -491,7 +491,7 @@ def test_the_rollout_reads_the_device_once(anymal_runner, stage_marks, op_log):
 
 def test_actions_are_drawn_from_the_policy_gaussian_without_torch_normal(tmp_path, monkeypatch):
     """torch.normal(μ, σ) reads σ ≥ 0 back to the host on every call (a sync per env step on a GPU)."""
-    from csd.ppo import SyncFreeGaussian
+    from csd.learn.skill_ppo import SyncFreeGaussian
 
     torch.manual_seed(0)
     cfg = _cfg(tmp_path)
@@ -612,7 +612,7 @@ def test_episode_means_weight_each_step_by_the_worlds_that_ended(tmp_path):
 def test_random_episode_start_spreads_the_anymal_worlds_resets():
     """The runner writes random start points into the counter the env's kernels read (not a rebound
     tensor), so the first time-outs come at different steps for different worlds."""
-    from csd.anymal_env import AnymalEnv
+    from csd.env.anymal import AnymalEnv
 
     length = 12
     cfg = C.TrainConfig(device="cpu", seed=1, env=C.EnvConfig(num_envs=8, episode_length=length),

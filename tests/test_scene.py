@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 
 from csd.config import SceneConfig
-from csd.scene import Scene, describe
+from csd.env.scene import Scene, describe
 from kernels.layout import CONTACT_GROUPS, FOOT_GROUPS
 from robots import ANYMAL_C
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from csd.skills import SkillPrior, SkillSampler
+from csd.env.skills import SkillPrior, SkillSampler
 
 R = 50.0
 COUNT = 200_000

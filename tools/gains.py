@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from csd.anymal_env import AnymalEnv
+from csd.env.anymal import AnymalEnv
 from csd.config import ControlConfig, EnvConfig
 from kernels.rewards import TERMS
 

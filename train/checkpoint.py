@@ -2,7 +2,7 @@
 
 A checkpoint (``SkillRunner.save``) holds rsl-rl's states, ``csd`` (the signature a run must share to load
 it), ``config`` (the run's :class:`csd.config.TrainConfig`), ``env`` (``{"kind", "settings"}``, see
-:mod:`csd.env_registry`), the random streams and, where the env has them, its episodes (``env_state``).
+:mod:`csd.env.registry`), the random streams and, where the env has them, its episodes (``env_state``).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import torch
 
 from csd.checks import existing_file
 from csd.config import TrainConfig, from_dict
-from csd.env_registry import DEFAULT_KIND
-from csd.pointmass import PointMassEnv
+from csd.env.registry import DEFAULT_KIND
+from csd.env.pointmass import PointMassEnv
 
 TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",
                  "lagrange_optimizer_state_dict")

@@ -25,7 +25,7 @@ def _scene(args: argparse.Namespace) -> None:
             print(f"wrote {path}")
     else:
         from csd.checks import check_device
-        from csd.scene import Scene, describe
+        from csd.env.scene import Scene, describe
 
         check_device(args.device, "--device")
         scene = Scene(C.SceneConfig(robot=args.robot, usd=args.usd or ""), world_count=args.worlds, device=args.device)

@@ -14,7 +14,7 @@ import subprocess
 from datetime import datetime
 from pathlib import Path
 
-from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN
+from csd.env.contract import DISTANCE_MAX, DISTANCE_MEAN
 
 CONFIG = "config.json"
 GIT = "git.json"

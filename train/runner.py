@@ -22,8 +22,8 @@ import torch
 from csd.checks import check_device, writable_folder
 from csd.config import (EnvConfig, TrainConfig, differences, flag, flag_text, preset, report_cpu_defaults,
                         to_dict)
-from csd.env_registry import DEFAULT_KIND
-from csd.skill_env import SkillEnv
+from csd.env.registry import DEFAULT_KIND
+from csd.env.contract import SkillEnv
 from train import run_dir as rd
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import SkillRunner, build_run
@@ -115,7 +115,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
           given: Collection[str] | None = None, verbose: bool = False) -> Path:
     """Train (or resume) a run; returns its run directory.
 
-    ``env=None`` builds the ANYmal-C env of ``cfg``; a given ``env`` (e.g. :class:`csd.pointmass.PointMassEnv`)
+    ``env=None`` builds the ANYmal-C env of ``cfg``; a given ``env`` (e.g. :class:`csd.env.pointmass.PointMassEnv`)
     is used as it is. Under torchrun (WORLD_SIZE > 1) every rank trains its own worlds with seed ``cfg.seed + RANK``; rank 0 writes.
 
     ``resume``: a checkpoint, read and checked before anything is built; ``cfg`` must be its run's config

@@ -1,4 +1,4 @@
-"""The training runner: an rsl-rl ``OnPolicyRunner`` around :class:`csd.ppo.SkillPPO`: its training loop,
+"""The training runner: an rsl-rl ``OnPolicyRunner`` around :class:`csd.learn.skill_ppo.SkillPPO`: its training loop,
 TensorBoard scalars and checkpoints (what :func:`train.runner.train` runs)."""
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
 from csd.config import TrainConfig, to_dict
-from csd.encoder import encoder_columns
-from csd.env_registry import DEFAULT_KIND, build_env
-from csd.objectives import skill_prior
-from csd.ppo import SkillPPO
-from csd.skill_env import SkillEnv
-from csd.skills import SkillSampler
+from csd.learn.encoder import encoder_columns
+from csd.env.registry import DEFAULT_KIND, build_env
+from csd.learn.objectives import skill_prior
+from csd.learn.skill_ppo import SkillPPO
+from csd.env.contract import SkillEnv
+from csd.env.skills import SkillSampler
 from csd.timing import StageTimer, untimed
 from train import run_dir as rd
 from train.checkpoint import SIGNATURE_DEFAULTS, read_checkpoint
@@ -31,12 +31,12 @@ from train.signals import Stopped, StopSignals
 
 def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int, int] | None = None) -> dict:
     """The rsl-rl runner configuration of a training config (a fresh dict; rsl-rl mutates parts of it);
-    ``encoder_columns``: the state columns the encoder reads (:func:`csd.encoder.encoder_columns`), ``None``: all.
+    ``encoder_columns``: the state columns the encoder reads (:func:`csd.learn.encoder.encoder_columns`), ``None``: all.
 
     Keys: ``num_steps_per_env``, ``save_interval``, ``obs_groups`` (actor ← policy, critic ← critic),
-    ``check_for_nan``, ``algorithm`` (``class_name`` = :class:`csd.ppo.SkillPPO`, the PPO table of
+    ``check_for_nan``, ``algorithm`` (``class_name`` = :class:`csd.learn.skill_ppo.SkillPPO`, the PPO table of
     :class:`csd.config.PPOConfig`, its learning-path switches and ``skill_cfg``), ``actor`` and ``critic`` (rsl-rl ``MLPModel``,
-    ELU, the Gaussian action distribution on the actor, sampled without a host sync: :class:`csd.ppo.SyncFreeGaussian`).
+    ELU, the Gaussian action distribution on the actor, sampled without a host sync: :class:`csd.learn.skill_ppo.SyncFreeGaussian`).
     """
     p = cfg.ppo
     return {
@@ -45,7 +45,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int
         "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
         "check_for_nan": True,
         "algorithm": {
-            "class_name": "csd.ppo:SkillPPO",
+            "class_name": "csd.learn.skill_ppo:SkillPPO",
             "num_learning_epochs": p.num_learning_epochs,
             "num_mini_batches": p.num_mini_batches,
             "clip_param": p.clip_param,
@@ -69,7 +69,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int
             "activation": "elu",
             "obs_normalization": p.obs_normalization,
             "distribution_cfg": {
-                "class_name": "csd.ppo:SyncFreeGaussian",
+                "class_name": "csd.learn.skill_ppo:SyncFreeGaussian",
                 "init_std": p.init_noise_std,
                 "std_type": "scalar",
             },

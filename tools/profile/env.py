@@ -17,7 +17,7 @@ from tools.profile.timing import (SolverIterations, StageClock, clocked, gc_held
 
 def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: int = 15) -> Profile:
     """Profile ``cfg.num_envs`` worlds of the env on ``device`` over ``steps`` policy steps."""
-    from csd.anymal_env import AnymalEnv
+    from csd.env.anymal import AnymalEnv
 
     if steps <= 0:
         raise ValueError(f"steps must be > 0, got {steps}")

@@ -15,7 +15,7 @@ import torch
 from csd import metrics
 from csd.checks import existing_file, writable_folder
 from csd.config import report_cpu_defaults
-from csd.env_registry import policy_dt
+from csd.env.registry import policy_dt
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.evaluation import coverage as cov
 from train.evaluation import goal as gl

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from csd import metrics
-from csd.skills import SkillPrior
+from csd.env.skills import SkillPrior
 from train.evaluation.loading import LoadedRun
 from train.evaluation.rollouts import UsdRecorder, base_xy, latents, rollout_skills, write_json
 

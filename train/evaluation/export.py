@@ -31,7 +31,7 @@ def inference_checkpoint(src: str | Path, dst: str | Path) -> Path:
 def export_run(run: LoadedRun, out: Path) -> dict:
     """ONNX + TorchScript of the policy, φ and the goal-tracking controller (see :mod:`csd.export`), and the
     inference checkpoint (``inference.pt``, :func:`inference_checkpoint`). The controller outputs what the env's
-    actions command (:attr:`csd.skill_env.SkillEnv.action_meaning`): joint position targets, or a velocity."""
+    actions command (:attr:`csd.env.contract.SkillEnv.action_meaning`): joint position targets, or a velocity."""
     from csd.export import ExportSpec, export
 
     require_latent_space(run.config, run.path)

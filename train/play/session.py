@@ -16,7 +16,7 @@ from tensordict import TensorDict
 from csd.config import TrainConfig
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
-from csd.objectives import Objective, make_objective
+from csd.learn.objectives import Objective, make_objective
 from train.checkpoint import read_checkpoint, run_config
 from train.evaluation.loading import (SHIPPED_POLICY, LoadedRun, load_run, require_latent_space, resolve_device,
                                       untrained_run)

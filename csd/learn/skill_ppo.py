@@ -13,7 +13,7 @@ multiplier λ), optimisers and state dict:
   additions: rsl-rl adds the time-out bootstrap γ·V to the stored reward first), in one pass instead
   of one per step.
 * ``update``: the PPO update, then the encoder update on the same rollout
-  (:class:`csd.encoder_update.EncoderUpdate`).
+  (:class:`csd.learn.encoder_update.EncoderUpdate`).
 * ``save`` / ``load``: the encoder, its optimiser, λ and λ's optimiser travel with the checkpoint.
 
 A non-finite loss raises :class:`FloatingPointError` out of ``update``, before the runner could
@@ -22,8 +22,8 @@ checkpoint the poisoned weights.
 Two learning paths with the same maths, chosen by ``fast_update`` (:class:`csd.config.PPOConfig`):
 
 * stock: rsl-rl's ``PPO.update`` and a plain encoder loop (one host sync per mini-batch);
-* fast (:class:`csd.fast_ppo.FastPolicyUpdate` and the encoder update's fast path, both built from
-  :mod:`csd.fast_update`): losses summed on the device and read once per update, the adaptive learning
+* fast (:class:`csd.learn.policy_update.FastPolicyUpdate` and the encoder update's fast path, both built from
+  :mod:`csd.learn.sync_free`): losses summed on the device and read once per update, the adaptive learning
   rate decided on the device, fused Adam, and on CUDA each mini-batch step replayed as a CUDA graph and
   the encoder update on a second stream beside the PPO update. The actor's forward in the update does not draw the discarded action sample rsl-rl draws, so
   the random stream after an update differs from the stock path's (the maths does not). It covers
@@ -48,10 +48,10 @@ from rsl_rl.modules import GaussianDistribution
 from rsl_rl.storage import RolloutStorage
 
 from csd.config import ObjectiveConfig, SkillConfig, from_dict
-from csd.encoder_update import EncoderUpdate
-from csd.fast_ppo import FastPolicyUpdate
-from csd.fast_update import fused_adam, make_fused, plain_optimizer_state
-from csd.objectives import LagrangeMultiplier, make_objective, skill_prior
+from csd.learn.encoder_update import EncoderUpdate
+from csd.learn.policy_update import FastPolicyUpdate
+from csd.learn.sync_free import fused_adam, make_fused, plain_optimizer_state
+from csd.learn.objectives import LagrangeMultiplier, make_objective, skill_prior
 from csd.timing import StageTimer, untimed
 
 _GROUPS = ("policy", "critic", "state", "skill")
@@ -114,8 +114,8 @@ class SkillPPO(PPO):
     Attributes:
         fast_update: whether the fast path is taken; ``fast_update_fallback`` lists why not when it was
             asked for. ``update_path`` says whether its mini-batch steps replay as CUDA graphs.
-        encoder_update: trains φ and λ (:class:`csd.encoder_update.EncoderUpdate`); ``policy_update``, on
-            the fast path only, is its PPO update (:class:`csd.fast_ppo.FastPolicyUpdate`).
+        encoder_update: trains φ and λ (:class:`csd.learn.encoder_update.EncoderUpdate`); ``policy_update``, on
+            the fast path only, is its PPO update (:class:`csd.learn.policy_update.FastPolicyUpdate`).
         stage_timer: called as ``with stage_timer(name):`` around ``"encoder_reward"`` (in
             ``compute_returns``), ``"ppo_update"`` and ``"encoder_update"`` (in ``update``); a no-op
             unless a profiler installs its own.

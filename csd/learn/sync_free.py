@@ -1,4 +1,4 @@
-"""The pieces of :class:`csd.ppo.SkillPPO`'s fast learning path: the same maths as rsl-rl's PPO update and
+"""The pieces of :class:`csd.learn.skill_ppo.SkillPPO`'s fast learning path: the same maths as rsl-rl's PPO update and
 the stock encoder update, with no host synchronisation inside the epoch loop.
 
 Why it is faster: at the paper's settings (15 epochs × 4 mini-batches) the stock updates are bound by
@@ -10,7 +10,7 @@ the host, Adam's per-parameter loops), not by arithmetic. Here
 * one optimisation step on a mini-batch is a :class:`MiniBatchStep`: on CUDA it is captured once as a
   CUDA graph and replayed, its input a static buffer filled by one ``index_select`` per mini-batch;
 * losses are summed on the device and read once, at the end of the update;
-* the MLPs' ``Linear`` layers run through :func:`csd.mlp.mlp_forward`, whose backward takes the bias gradient
+* the MLPs' ``Linear`` layers run through :func:`csd.learn.mlp.mlp_forward`, whose backward takes the bias gradient
   (the column sums of the output gradient) as a matrix-vector product instead of autograd's
   ``sum(0)``: at thousands of worlds that reduction was the update's top kernel, far slower than
   reading the gradient once (docs/PERFORMANCE.md).

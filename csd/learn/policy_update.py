@@ -1,5 +1,5 @@
 """rsl-rl's PPO update (feed-forward actor and critic, Adam, one GPU) without host syncs in its epoch loop: the
-fast path of :class:`csd.ppo.SkillPPO`'s PPO update, built from the pieces of :mod:`csd.fast_update`."""
+fast path of :class:`csd.learn.skill_ppo.SkillPPO`'s PPO update, built from the pieces of :mod:`csd.learn.sync_free`."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import torch
 from rsl_rl.algorithms import PPO
 from torch import nn
 
-from csd.fast_update import MiniBatchStep, adaptive_learning_rate
-from csd.mlp import mlp_forward
+from csd.learn.sync_free import MiniBatchStep, adaptive_learning_rate
+from csd.learn.mlp import mlp_forward
 
 
 class FastPolicyUpdate:

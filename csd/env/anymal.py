@@ -30,14 +30,14 @@ from tensordict import TensorDict
 
 from csd.checks import check_device
 from csd.config import EnvConfig, TrainConfig
-from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, ActionMeaning, SkillEnv
-from csd.skills import SkillHook
+from csd.env.contract import DISTANCE_MAX, DISTANCE_MEAN, ActionMeaning, SkillEnv
+from csd.env.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
 from kernels.data import Data, Observations
 from kernels.layout import NUM_JOINTS
-from kernels.model import Model
+from kernels.constants import Model
 
 # The buffers that carry an episode from one step to the next (the rest are rewritten before they are
 # read; the observations are repacked from these): with the scene's state, what state_dict() saves.
@@ -79,7 +79,7 @@ class AnymalEnv(SkillEnv):
 
         # Newton loads in seconds: imported here, not with the module, which the env registry (and so every
         # command's parser) imports for the class's kind.
-        from csd.scene import Scene
+        from csd.env.scene import Scene
 
         self.scene = s = Scene(cfg.scene, world_count=cfg.num_envs, device=device, armature=cfg.control.armature)
         if abs(s.physics_dt - cfg.control.sim_dt) > 1e-9:

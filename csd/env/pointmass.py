@@ -1,4 +1,4 @@
-"""A batched point mass in torch, a :class:`csd.skill_env.SkillEnv` as the ANYmal-C env is.
+"""A batched point mass in torch, a :class:`csd.env.contract.SkillEnv` as the ANYmal-C env is.
 
 Each world is a point in R^dim that moves with the commanded velocity v = max_speed·clip(a, −1, 1),
 capped at ‖v‖ ≤ max_speed so that no direction is faster than another, for ``dt`` per policy step:
@@ -21,8 +21,8 @@ import torch
 from tensordict import TensorDict
 
 from csd.config import TrainConfig
-from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, ActionMeaning, SkillEnv
-from csd.skills import SkillHook
+from csd.env.contract import DISTANCE_MAX, DISTANCE_MEAN, ActionMeaning, SkillEnv
+from csd.env.skills import SkillHook
 
 
 @dataclass(frozen=True)

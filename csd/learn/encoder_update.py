@@ -1,10 +1,10 @@
-"""The skill module's own training, as :class:`csd.ppo.SkillPPO` runs it after each PPO update: the encoder
+"""The skill module's own training, as :class:`csd.learn.skill_ppo.SkillPPO` runs it after each PPO update: the encoder
 φ and the Lagrange multiplier λ on the rollout's transitions (s, s′, z).
 
 ``encoder_epochs × encoder_mini_batches`` steps, a fresh permutation per epoch; each step is an encoder
 step, a dual step on λ where the method has one, and the method's own update (DOMiNiC's successor
-features) (see :mod:`csd.objectives`). On the stock path every step runs eagerly and the means are read
-back at the end; on the fast path the steps are a :class:`csd.fast_update.MiniBatchStep` (replayed as a
+features) (see :mod:`csd.learn.objectives`). On the stock path every step runs eagerly and the means are read
+back at the end; on the fast path the steps are a :class:`csd.learn.sync_free.MiniBatchStep` (replayed as a
 CUDA graph where the method's step can be captured, ``Objective.graphable``) and the means stay on the
 device until the update's one read-back.
 """
@@ -19,8 +19,8 @@ from rsl_rl.utils import reduce_gradients_in_buckets
 from torch import nn
 
 from csd.config import ObjectiveConfig
-from csd.fast_update import MiniBatchStep, fused_adam
-from csd.objectives import LagrangeMultiplier, Objective
+from csd.learn.sync_free import MiniBatchStep, fused_adam
+from csd.learn.objectives import LagrangeMultiplier, Objective
 
 ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error")
 """The means an encoder update logs, in the order of its device sums (and ``lambda`` after the update)."""

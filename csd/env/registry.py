@@ -1,4 +1,4 @@
-"""The kinds of env a run trains in, by their :attr:`csd.skill_env.SkillEnv.kind`, built from the run's config.
+"""The kinds of env a run trains in, by their :attr:`csd.env.contract.SkillEnv.kind`, built from the run's config.
 
 The ANYmal-C env takes everything from ``TrainConfig.env``; the point mass, a test and teaching env, takes
 its own settings (``PointMassEnv.settings()``), which checkpoints store beside the kind.
@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from csd.anymal_env import AnymalEnv
+from csd.env.anymal import AnymalEnv
 from csd.config import TrainConfig
-from csd.pointmass import PointMassEnv
-from csd.skill_env import SkillEnv
+from csd.env.pointmass import PointMassEnv
+from csd.env.contract import SkillEnv
 
 ENVS: dict[str, type[SkillEnv]] = {cls.kind: cls for cls in (AnymalEnv, PointMassEnv)}
 """Every env class by its kind."""

@@ -33,7 +33,7 @@ from kernels.contacts import accumulate_overflow, group_normal_force
 from kernels.layout import BASE_GROUP, CONTACT_GROUPS, FOOT_GROUPS, HIP_GROUPS, SHANK_GROUPS, THIGH_GROUPS
 from robots import Robot, get_robot
 
-ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
 
 # MuJoCo Warp's buffers that persist between steps (those SolverMuJoCo.reset clears per world).
 _SOLVER_CARRIED = ("qacc_warmstart", "qfrc_applied", "ctrl", "act", "xfrc_applied")

@@ -1,8 +1,8 @@
 """The env contract: what training, evaluation, checkpoints and the profiler rely on of an env, beside rsl-rl's
 :class:`rsl_rl.env.VecEnv`.
 
-The ANYmal-C env (:class:`csd.anymal_env.AnymalEnv`) and the point mass (:class:`csd.pointmass.PointMassEnv`)
-implement it; :mod:`csd.env_registry` builds one by its :attr:`SkillEnv.kind`.
+The ANYmal-C env (:class:`csd.env.anymal.AnymalEnv`) and the point mass (:class:`csd.env.pointmass.PointMassEnv`)
+implement it; :mod:`csd.env.registry` builds one by its :attr:`SkillEnv.kind`.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from csd.config import TrainConfig
-from csd.skills import SkillHook, SkillWriter
+from csd.env.skills import SkillHook, SkillWriter
 
 if TYPE_CHECKING:
-    from csd.scene import Scene
+    from csd.env.scene import Scene
 
 DISTANCE_MEAN = "/episode/distance_mean"
 """``extras["log"]`` key of the mean base xy distance [m] from spawn of the episodes that ended at this step."""
@@ -57,7 +57,7 @@ class SkillEnv(VecEnv):
     """
 
     kind: ClassVar[str]
-    """The env's name in :data:`csd.env_registry.ENVS` and in checkpoints."""
+    """The env's name in :data:`csd.env.registry.ENVS` and in checkpoints."""
 
     position_field: ClassVar[str]
     """The :attr:`state_slices` key of the base position (its first two columns are x, y [m])."""

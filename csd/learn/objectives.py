@@ -26,7 +26,7 @@ log λ keeps λ positive. Adam (the paper's optimiser) moves log λ by about the
 whatever the size of mean c, but after a stretch of violations its second-moment memory (β₂ = 0.999)
 of those large gradients makes the decay on c = ε slow, as in the METRA code.
 
-With ``lipschitz="spectral"`` (Ours, LSD) φ is spectrally normalised instead (:class:`csd.encoder.SkillEncoder`),
+With ``lipschitz="spectral"`` (Ours, LSD) φ is spectrally normalised instead (:class:`csd.learn.encoder.SkillEncoder`),
 as the public LSD code does: the bound holds by construction, L_φ = mean ℓ, λ is not stepped, and c is
 only logged (it is then never negative).
 
@@ -83,8 +83,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from csd.config import ObjectiveConfig, SkillConfig
-from csd.encoder import Discriminators, SkillEncoder, SuccessorFeatures
-from csd.skills import NORMAL_RADIUS, SkillPrior
+from csd.learn.encoder import Discriminators, SkillEncoder, SuccessorFeatures
+from csd.env.skills import NORMAL_RADIUS, SkillPrior
 
 Reduce = Callable[[torch.Tensor], torch.Tensor]
 """Sums a tensor over the ranks of a multi-GPU run, in place (the identity on one process)."""

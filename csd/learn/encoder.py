@@ -21,7 +21,7 @@ from rsl_rl.modules import MLP
 from torch import nn
 from torch.nn.utils.parametrizations import spectral_norm
 
-from csd.mlp import mlp_forward
+from csd.learn.mlp import mlp_forward
 
 INPUT_FIELDS = {"xy": ("base_pos", "pos"), "velocity": ("base_lin_vel", "vel")}
 """Per ``encoder_input``: the state field it reads, by the ANYmal env's name or the point mass's."""
@@ -96,7 +96,7 @@ class SkillEncoder(_Columns):
         """Δφ = φ(s′) − φ(s) of a batch of transitions, float (B, d); one forward pass for both ends
         (with ``pair``: φ(s, s′)).
 
-        The MLP runs through :func:`csd.mlp.mlp_forward` (the values of ``self.mlp``, a faster
+        The MLP runs through :func:`csd.learn.mlp.mlp_forward` (the values of ``self.mlp``, a faster
         backward) on every learning path, the two ends as two blocks, so that the output bias, which
         cancels in Δφ, gets a gradient of exactly 0 rather than rounding noise that Adam would turn into
         steps of about the learning rate.
