@@ -1,8 +1,8 @@
 """Warp kernels of the vectorized ANYmal-C environment, one host launcher each.
 
-Every kernel runs one thread per world (``world_count`` rows), takes plain warp arrays (never Newton
-objects) and writes only into buffers the caller preallocated, so every launcher can be captured in a
-CUDA graph. The env's kernels take the run's constants as one :class:`kernels.constants.Model` and the
+Every kernel runs one thread per world (``world_count`` rows), but the contact-force reduction, which runs
+one per (world, contact group); each takes plain warp arrays (never Newton objects) and writes only into buffers the caller preallocated, so every launcher can be captured in a
+CUDA graph. The env's kernels take the run's constants as one :class:`kernels.constants.RunConstants` and the
 buffers of :mod:`kernels.data` bound by name (:func:`kernels.constants.launch`); the scene's
 (:mod:`kernels.contacts`) take the arrays their launchers are given.
 

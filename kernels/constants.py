@@ -1,6 +1,6 @@
 """The run's constants every kernel reads (``m``), and the launch that binds a kernel's buffers by name.
 
-A kernel of this package takes ``m: Model`` first, then per-world buffers named ``<field>_in``,
+A kernel of this package takes ``m: RunConstants`` first, then per-world buffers named ``<field>_in``,
 ``<field>_inout`` and ``<field>_out``, in that order. :func:`launch` takes each from the attribute
 ``<field>`` of the one source that has it (the env's buffers, an observation set), so an argument list
 is written once, in the kernel's signature, and two buffers can never be passed swapped. The shapes,
@@ -12,7 +12,7 @@ import warp as wp
 
 
 @wp.struct
-class Model:
+class RunConstants:
     """Constant for a run: the joint map, the robot, and the settings of control, rewards, episodes, spawns.
 
     q_index / qd_index: (12,) int32, column of canonical joint j in a ``joint_q`` / ``joint_qd`` row.
@@ -79,7 +79,7 @@ def _buffer_names(kernel) -> tuple[tuple[str, str], ...]:
     return _NAMES[kernel]
 
 
-def launch(kernel, dim: int | tuple[int, ...], m: Model, *sources) -> None:
+def launch(kernel, dim: int | tuple[int, ...], m: RunConstants, *sources) -> None:
     """Launch ``kernel`` over ``dim`` threads with ``m`` and each buffer taken from the one source that has its field."""
     args = [m]
     for arg, field in _buffer_names(kernel):

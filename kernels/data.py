@@ -4,8 +4,8 @@
 that name of a :class:`Data` or an :class:`Observations`. Every array is allocated once and never rebound (a
 captured CUDA graph replays on the same pointers), so both classes are frozen; the kernels write into the
 arrays. Rows are worlds (``world_count``); joint columns are in the canonical order (LF, RF, LH, RH × HAA,
-HFE, KFE) except in Newton's ``joint_q`` / ``joint_qd`` / ``joint_f``, which ``Model.q_index`` /
-``Model.qd_index`` map.
+HFE, KFE) except in Newton's ``joint_q`` / ``joint_qd`` / ``joint_f``, which ``RunConstants.q_index`` /
+``RunConstants.qd_index`` map.
 """
 
 from __future__ import annotations

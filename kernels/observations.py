@@ -30,7 +30,7 @@ function, so the two can never disagree.
 import warp as wp
 
 from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
-from kernels.constants import Model, launch
+from kernels.constants import RunConstants, launch
 
 Fields = tuple[tuple[str, int], ...]
 
@@ -101,7 +101,7 @@ def base_velocity_in_base_frame(rot: wp.quat, v_com_world: wp.vec3, omega_world:
         rot: base orientation (x, y, z, w), base → world (``joint_q[3:7]``).
         v_com_world: [m/s] base COM velocity in the world frame (``joint_qd[0:3]``).
         omega_world: [rad/s] base angular velocity in the world frame (``joint_qd[3:6]``).
-        base_com: [m] base COM in the base frame (``Model.body_com`` of the base).
+        base_com: [m] base COM in the base frame (Newton's ``Model.body_com`` of the base).
 
     Returns:
         ([m/s] velocity of the base frame origin, [rad/s] angular velocity), both in the base frame.
@@ -112,7 +112,7 @@ def base_velocity_in_base_frame(rot: wp.quat, v_com_world: wp.vec3, omega_world:
 
 
 @wp.func
-def _base_state(m: Model, joint_q: wp.array2d(dtype=wp.float32), joint_qd: wp.array2d(dtype=wp.float32), w: int):
+def _base_state(m: RunConstants, joint_q: wp.array2d(dtype=wp.float32), joint_qd: wp.array2d(dtype=wp.float32), w: int):
     """(orientation with w ≥ 0, base-frame origin velocity, base-frame angular velocity, base-frame gravity)."""
     rot = wp.quat(joint_q[w, 3], joint_q[w, 4], joint_q[w, 5], joint_q[w, 6])
     v_com = wp.vec3(joint_qd[w, 0], joint_qd[w, 1], joint_qd[w, 2])
@@ -127,7 +127,7 @@ def _base_state(m: Model, joint_q: wp.array2d(dtype=wp.float32), joint_qd: wp.ar
 
 @wp.func
 def _write_state(
-    m: Model,
+    m: RunConstants,
     joint_q: wp.array2d(dtype=wp.float32),
     joint_qd: wp.array2d(dtype=wp.float32),
     w: int,
@@ -153,7 +153,7 @@ def _write_state(
 
 @wp.kernel
 def _pack_state(
-    m: Model,
+    m: RunConstants,
     joint_q_in: wp.array2d(dtype=wp.float32),
     joint_qd_in: wp.array2d(dtype=wp.float32),
     next_state_out: wp.array2d(dtype=wp.float32),
@@ -164,7 +164,7 @@ def _pack_state(
     _write_state(m, joint_q_in, joint_qd_in, w, rot, v_b, omega_b, g_b, next_state_out, projected_gravity_out)
 
 
-def pack_state(m: Model, d) -> None:
+def pack_state(m: RunConstants, d) -> None:
     """The state row and projected gravity alone, for the post-physics, pre-reset state s'.
 
     Same values as :func:`pack_observations` writes to ``state`` / ``projected_gravity``; use it
@@ -190,7 +190,7 @@ def _put(policy: wp.array2d(dtype=wp.float32), critic: wp.array2d(dtype=wp.float
 
 @wp.kernel
 def _pack_observations(
-    m: Model,
+    m: RunConstants,
     joint_q_in: wp.array2d(dtype=wp.float32),
     joint_qd_in: wp.array2d(dtype=wp.float32),
     actions_in: wp.array2d(dtype=wp.float32),
@@ -227,7 +227,7 @@ def _pack_observations(
         critic_out[w, CRITIC_DIM + k] = skill_in[w, k]
 
 
-def pack_observations(m: Model, d, obs) -> None:
+def pack_observations(m: RunConstants, d, obs) -> None:
     """Fill one observation set and the projected gravity the rewards use.
 
     Args:

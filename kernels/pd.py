@@ -7,12 +7,12 @@ Canonical joint order on the action side; Newton's columns of ``joint_q`` / ``jo
 import warp as wp
 
 from kernels.layout import NUM_JOINTS
-from kernels.constants import Model, launch
+from kernels.constants import RunConstants, launch
 
 
 @wp.kernel
 def _action_to_target(
-    m: Model,
+    m: RunConstants,
     actions_in: wp.array2d(dtype=wp.float32),
     q_target_out: wp.array2d(dtype=wp.float32),
 ):
@@ -21,7 +21,7 @@ def _action_to_target(
         q_target_out[w, j] = m.q_nom[j] + m.action_scale * actions_in[w, j]
 
 
-def action_to_target(m: Model, d) -> None:
+def action_to_target(m: RunConstants, d) -> None:
     """Joint-position targets ``q_target = q_nom + action_scale · actions``.
 
     Args:
@@ -33,7 +33,7 @@ def action_to_target(m: Model, d) -> None:
 
 @wp.kernel
 def _pd_torques(
-    m: Model,
+    m: RunConstants,
     joint_q_in: wp.array2d(dtype=wp.float32),
     joint_qd_in: wp.array2d(dtype=wp.float32),
     q_target_in: wp.array2d(dtype=wp.float32),
@@ -60,7 +60,7 @@ def _pd_torques(
         tau_out[w, j] = t
 
 
-def pd_torques(m: Model, d) -> None:
+def pd_torques(m: RunConstants, d) -> None:
     """Joint torques ``τ = clip(kp (q* − q) − kd q̇, τ_min(q̇), τ_max(q̇))``, a DC motor's limits:
 
     ``τ_max = clip(τ_sat (1 − q̇/q̇_max), 0, τ_lim)``, ``τ_min = clip(τ_sat (−1 − q̇/q̇_max), −τ_lim, 0)``

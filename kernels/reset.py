@@ -12,12 +12,12 @@ The kernel writes Newton's joint coordinates only; the caller still runs forward
 import warp as wp
 
 from kernels.layout import NUM_JOINTS
-from kernels.constants import Model, launch
+from kernels.constants import RunConstants, launch
 
 
 @wp.kernel
 def _reset_worlds(
-    m: Model,
+    m: RunConstants,
     reset_mask_in: wp.array(dtype=wp.bool),
     reset_count_inout: wp.array(dtype=wp.int32),
     joint_q_out: wp.array2d(dtype=wp.float32),
@@ -63,7 +63,7 @@ def _reset_worlds(
     spawn_xy_out[w, 1] = y
 
 
-def reset_worlds(m: Model, d) -> None:
+def reset_worlds(m: RunConstants, d) -> None:
     """Respawn the masked worlds; every other world's buffers are left untouched.
 
     A reset world gets base position (U(±spawn_xy_range)², spawn_height), a yaw

@@ -32,7 +32,7 @@ term scores 0 so one diverged world cannot poison a PPO batch; terminations coun
 import warp as wp
 
 from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
-from kernels.constants import Model, launch
+from kernels.constants import RunConstants, launch
 
 TERMS: tuple[str, ...] = (
     "collisions",
@@ -87,7 +87,7 @@ def _score(weight: float, raw: float) -> float:
 
 @wp.kernel
 def _compute_rewards(
-    m: Model,
+    m: RunConstants,
     joint_q_in: wp.array2d(dtype=wp.float32),
     joint_qd_in: wp.array2d(dtype=wp.float32),
     actions_in: wp.array2d(dtype=wp.float32),
@@ -163,7 +163,7 @@ def _compute_rewards(
     reward_out[w] = total
 
 
-def compute_rewards(m: Model, d) -> None:
+def compute_rewards(m: RunConstants, d) -> None:
     """Weighted reward terms of one policy step, their sum, and the episode sums.
 
     Args:

@@ -8,12 +8,12 @@ that ran out of time *without* terminating, so rsl-rl bootstraps exactly the tru
 import warp as wp
 
 from kernels.layout import BASE_GROUP
-from kernels.constants import Model, launch
+from kernels.constants import RunConstants, launch
 
 
 @wp.kernel
 def _compute_terminations(
-    m: Model,
+    m: RunConstants,
     joint_q_in: wp.array2d(dtype=wp.float32),
     joint_qd_in: wp.array2d(dtype=wp.float32),
     contact_force_in: wp.array2d(dtype=wp.float32),
@@ -52,7 +52,7 @@ def _compute_terminations(
     reset_mask_out[w] = terminated or timed_out
 
 
-def compute_terminations(m: Model, d) -> None:
+def compute_terminations(m: RunConstants, d) -> None:
     """Advance episode lengths and decide which worlds end this step.
 
     Args:

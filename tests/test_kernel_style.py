@@ -3,7 +3,7 @@
 * a kernels module imports only warp, dataclasses and the kernels package;
 * every ``@wp.kernel`` is private and launched by exactly one public host function of its module;
 * a kernel takes buffers named ``<field>_in``, ``<field>_inout``, ``<field>_out``, inputs before outputs;
-  one that ``kernels.constants.launch`` binds by name takes the run's constants ``m: Model`` first, and each of
+  one that ``kernels.constants.launch`` binds by name takes the run's constants ``m: RunConstants`` first, and each of
   its buffers is a field of ``kernels/data.py``'s ``Data`` or ``Observations``;
 * every field there states its shape and SI units (``(world_count, ...)``, ``[...]``) in its docstring, once;
 * every public launcher documents each of its arguments under ``Args:``.
@@ -78,8 +78,8 @@ def check(source: str, name: str, fields: dict[str, str]) -> None:
         by_name = any(k.name in _launched(f, ("launch",)) for f in public)
         args = [a.arg for a in k.args.args]
         if by_name:
-            assert args[:1] == ["m"] and ast.unparse(k.args.args[0].annotation) == "Model", (
-                f"{name}: {k.name} must take m: Model first")
+            assert args[:1] == ["m"] and ast.unparse(k.args.args[0].annotation) == "RunConstants", (
+                f"{name}: {k.name} must take m: RunConstants first")
         buffers = args[1:] if args[:1] == ["m"] else args
         unnamed = [a for a in buffers if _field(a) is None]
         assert not unnamed, f"{name}: {k.name} has buffers not named <field>_in/_inout/_out: {unnamed}"
@@ -116,10 +116,10 @@ def test_every_buffer_field_states_its_shape_and_units():
 
 _GOOD = '''
 import warp as wp
-from kernels.constants import Model, launch
+from kernels.constants import RunConstants, launch
 
 @wp.kernel
-def _k(m: Model, x_in: wp.array(dtype=float), y_out: wp.array(dtype=float)):
+def _k(m: RunConstants, x_in: wp.array(dtype=float), y_out: wp.array(dtype=float)):
     pass
 
 def k(m, d):
@@ -136,7 +136,7 @@ _FIELDS = {"x": "(n,) float32 [m].", "y": "(n,) float32 [m]."}
 
 @pytest.mark.parametrize("change, message", [
     (("import warp as wp", "import torch"), "imports torch"),
-    (("def _k(m: Model, x_in", "def _k(x_in"), "m: Model first"),
+    (("def _k(m: RunConstants, x_in", "def _k(x_in"), "m: RunConstants first"),
     (("x_in: wp.array(dtype=float), y_out: wp.array(dtype=float)",
       "y_out: wp.array(dtype=float), x_in: wp.array(dtype=float)"), "output before an input"),
     (("x_in:", "x:"), "not named"),
@@ -152,7 +152,7 @@ def test_the_lint_fails_on_a_broken_convention(change, message):
 
 def test_a_kernel_launched_with_its_own_arrays_needs_no_model():
     direct = _GOOD.replace("launch(_k, 1, m, d)", "wp.launch(_k, 1, inputs=[m, d])")
-    check(direct.replace("def _k(m: Model, x_in", "def _k(x_in"), "probe.py", {})
+    check(direct.replace("def _k(m: RunConstants, x_in", "def _k(x_in"), "probe.py", {})
 
 
 def test_the_lint_sees_every_kernel_module():

@@ -8,7 +8,7 @@ import pytest
 import warp as wp
 
 from kernels.data import Observations
-from kernels.constants import Model
+from kernels.constants import RunConstants
 from kernels.observations import (
     CRITIC_DIM,
     CRITIC_FIELDS,
@@ -69,7 +69,7 @@ def test_pack_observations_matches_numpy() -> None:
     skill = rng.normal(size=(W, D)).astype(np.float32)
 
     a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
-    m = Model()
+    m = RunConstants()
     m.q_index, m.qd_index, m.q_nom = a(q_index), a(qd_index), a(q_nom)
     m.base_com, m.contact_threshold = wp.vec3(*base_com), threshold
     d = SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), actions=a(actions), contact_force=a(contact),
@@ -130,7 +130,7 @@ def test_pack_observations_rejects_wrong_widths() -> None:
     d = SimpleNamespace(joint_q=z(W, 19), joint_qd=z(W, 18), actions=z(W, 12), contact_force=z(W, 17),
                         projected_gravity=z(W, 3))
     with pytest.raises(ValueError, match="observation buffers"):
-        pack_observations(Model(), d, obs)
+        pack_observations(RunConstants(), d, obs)
 
 
 def test_a_buffer_is_taken_from_the_one_source_that_has_it() -> None:
@@ -138,7 +138,7 @@ def test_a_buffer_is_taken_from_the_one_source_that_has_it() -> None:
     obs = Observations.zeros(W, D, DEVICE)
     d = SimpleNamespace(joint_q=z(W, 19), joint_qd=z(W, 18), actions=z(W, 12), projected_gravity=z(W, 3))
     with pytest.raises(ValueError, match="0 of the given sources hold 'contact_force'"):
-        pack_observations(Model(), d, obs)
+        pack_observations(RunConstants(), d, obs)
     d.contact_force, d.skill = z(W, 17), z(W, D)
     with pytest.raises(ValueError, match="2 of the given sources hold 'skill'"):
-        pack_observations(Model(), d, obs)
+        pack_observations(RunConstants(), d, obs)

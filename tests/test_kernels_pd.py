@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.constants import Model
+from kernels.constants import RunConstants
 from kernels.pd import action_to_target, pd_torques
 
 W = 7
@@ -22,7 +22,7 @@ def test_action_to_target_matches_numpy() -> None:
     rng = np.random.default_rng(0)
     actions = rng.normal(size=(W, 12)).astype(np.float32)
     q_nom = rng.uniform(-1, 1, size=12).astype(np.float32)
-    m = Model()
+    m = RunConstants()
     m.q_nom, m.action_scale = wp.array(q_nom, device=DEVICE), 0.5
     d = SimpleNamespace(actions=wp.array(actions, device=DEVICE), q_target=wp.zeros((W, 12), dtype=wp.float32, device=DEVICE))
     action_to_target(m, d)
@@ -47,7 +47,7 @@ def test_pd_torques_match_numpy_with_clipping(actuator: str) -> None:
     kp, kd, saturation, limit, vmax = 80.0, 2.0, 120.0, 80.0, 7.5
     joint_f = wp.array(np.full((W, 18), 123.0, np.float32), device=DEVICE)
     tau = wp.zeros((W, 12), dtype=wp.float32, device=DEVICE)
-    m = Model()
+    m = RunConstants()
     m.q_index, m.qd_index = wp.array(q_index, device=DEVICE), wp.array(qd_index, device=DEVICE)
     m.kp, m.kd, m.saturation_effort, m.effort_limit = kp, kd, saturation, limit
     m.motor_velocity_limit = vmax if actuator == "dc" else np.inf

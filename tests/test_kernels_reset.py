@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from kernels.constants import Model
+from kernels.constants import RunConstants
 from kernels.reset import reset_worlds
 
 W = 7
@@ -32,7 +32,7 @@ class Buffers:
         return {k: v.numpy().copy() for k, v in vars(self).items()}
 
     def reset(self, mask: np.ndarray, q_index: np.ndarray, q_nom: np.ndarray, seed: int) -> None:
-        m = Model()
+        m = RunConstants()
         m.q_index, m.q_nom = (wp.array(x, device=DEVICE) for x in (q_index, q_nom))
         m.seed, m.spawn_height, m.spawn_xy_range, m.spawn_yaw_range, m.joint_noise = seed, HEIGHT, XY_RANGE, YAW_RANGE, NOISE
         reset_worlds(m, SimpleNamespace(reset_mask=wp.array(mask, dtype=wp.bool, device=DEVICE), **vars(self)))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.constants import Model
+from kernels.constants import RunConstants
 from kernels.rewards import NUM_TERMS, TERMS, compute_rewards, weight_vector
 
 W = 7
@@ -35,7 +35,7 @@ class Buffers:
 
     def step(self, s: dict[str, np.ndarray], q_index: np.ndarray, qd_index: np.ndarray, q_nom: np.ndarray) -> None:
         a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
-        m = Model()
+        m = RunConstants()
         m.q_index, m.qd_index, m.q_nom, m.weights = a(q_index), a(qd_index), a(q_nom), self.weights
         m.contact_threshold, m.dt, m.base_height_target = THRESHOLD, DT, HEIGHT_TARGET
         m.joint_vel_limit, m.joint_vel_excess_max, m.air_time_target = VEL_LIMIT, self.vel_excess_max, AIR_TARGET

@@ -5,7 +5,7 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from kernels.constants import Model
+from kernels.constants import RunConstants
 from kernels.terminations import compute_terminations
 
 W = 7
@@ -23,7 +23,7 @@ class Buffers:
 
     def step(self, joint_q, joint_qd, contact, max_len: int, on_base_contact: bool) -> None:
         a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
-        m = Model()
+        m = RunConstants()
         m.contact_threshold, m.max_episode_length, m.terminate_on_base_contact = THRESHOLD, max_len, on_base_contact
         given = SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), contact_force=a(contact))
         compute_terminations(m, SimpleNamespace(**vars(given), **vars(self)))

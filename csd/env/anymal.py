@@ -37,7 +37,7 @@ from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
 from kernels.data import Data, Observations
 from kernels.layout import NUM_JOINTS
-from kernels.constants import Model
+from kernels.constants import RunConstants
 
 # The buffers that carry an episode from one step to the next (the rest are rewritten before they are
 # read; the observations are repacked from these): with the scene's state, what state_dict() saves.
@@ -93,7 +93,7 @@ class AnymalEnv(SkillEnv):
                                             cfg.control.action_scale)
 
         c = cfg.control
-        self.m = m = Model()
+        self.m = m = RunConstants()
         m.q_index, m.qd_index = s.joint_q_index, s.joint_qd_index
         m.q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
         m.base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
