@@ -64,3 +64,38 @@ def test_old_anymal_checkpoint_keeps_the_drive_and_reward_it_was_trained_with():
     new = TrainConfig()
     assert (new.env.control.actuator, new.env.joint_vel_excess_max) == ("dc", 1.0)
     assert from_dict(TrainConfig, to_dict(new), legacy=True) == new
+
+
+def _pickled_globals(path: Path) -> set[str]:
+    """The ``module.name`` of every class or function a torch checkpoint's pickle refers to."""
+    import pickletools
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        data = z.read(next(n for n in z.namelist() if n.endswith("/data.pkl")))
+    found, strings = set(), []
+    for op, arg, _ in pickletools.genops(data):
+        if op.name == "GLOBAL":
+            found.add(arg.replace(" ", "."))
+        elif op.name == "STACK_GLOBAL":
+            found.add(".".join(strings[-2:]))
+        elif isinstance(arg, str):
+            strings.append(arg)
+    return found
+
+
+@pytest.mark.parametrize("name", ["anymal_model_1.pt", "pointmass_model_2.pt", "written today"])
+def test_checkpoints_name_no_module_of_the_project(tmp_path, name):
+    """A checkpoint holds tensors and plain data alone, so moving or renaming a module of csd never breaks one."""
+    if name == "written today":
+        from csd.config import EnvConfig, PPOConfig, SkillConfig, TrainConfig
+        from csd.env.pointmass import PointMassEnv
+        from train.runner import train
+
+        cfg = TrainConfig(iterations=1, device="cpu", run_dir=str(tmp_path / "run"), skill=SkillConfig(encoder_hidden=(8,)),
+                          ppo=PPOConfig(actor_hidden=(8,), critic_hidden=(8,), num_steps_per_env=4), env=EnvConfig())
+        path = train(cfg, env=PointMassEnv(4, episode_length=4)) / "model_1.pt"
+    else:
+        path = DATA / name
+    modules = {g.split(".")[0] for g in _pickled_globals(path)}
+    assert modules and not modules & {"csd", "train", "kernels", "robots", "tools"}, sorted(_pickled_globals(path))

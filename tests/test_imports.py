@@ -31,6 +31,36 @@ RULES: dict[str, tuple[frozenset[str], frozenset[str] | None]] = {
 }
 
 
+ROOMS: dict[str, frozenset[str]] = {
+    # a part of csd/: the parts of csd/ it may not import
+    "csd.env": frozenset({"csd.learn"}),
+    "csd.learn": frozenset(),
+    "csd": frozenset({"csd.env", "csd.learn"}),  # csd's own modules outside the two rooms: config, checks, ...
+}
+"""csd/ in two rooms: the env side (``csd.env``) never imports the learning side (``csd.learn``), and the modules
+both share (configs, checks, timing, goal tracking, metrics, export) import neither."""
+
+
+def _room(module: str) -> str | None:
+    """The part of csd/ (a key of :data:`ROOMS`) that ``module`` belongs to, ``None`` outside csd/."""
+    parts = module.split(".")
+    if parts[0] != "csd":
+        return None
+    return ".".join(parts[:2]) if len(parts) > 1 and ".".join(parts[:2]) in ROOMS else "csd"
+
+
+def room_violations(root: Path) -> list[str]:
+    """``"<file>:<line> imports <module>"`` for every import under ``root/csd`` that :data:`ROOMS` forbids."""
+    found = []
+    for path in sorted((root / "csd").rglob("*.py")):
+        module, is_package = _module(path, root)
+        barred = ROOMS[_room(module)]
+        for line, name in _imports(ast.parse(path.read_text(), str(path)), module, is_package):
+            if any(name == b or name.startswith(b + ".") for b in barred):
+                found.append(f"{path.relative_to(root).as_posix()}:{line} imports {name}")
+    return found
+
+
 def _module(path: Path, root: Path) -> tuple[str, bool]:
     """The dotted name of the module at ``path`` and whether it is a package (``__init__.py``)."""
     parts = path.relative_to(root).with_suffix("").parts
@@ -168,6 +198,36 @@ def test_a_planted_circle_is_reported(tmp_path):
 def test_every_package_keeps_its_import_rules():
     found = violations(REPO)
     assert not found, "imports that docs/ARCHITECTURE.md forbids:\n" + "\n".join(found)
+
+
+def test_the_env_side_imports_nothing_of_the_learning_side():
+    found = room_violations(REPO)
+    assert not found, "imports across csd's rooms:\n" + "\n".join(found)
+
+
+def test_every_part_of_csd_is_in_a_room():
+    packages = {path.parent.relative_to(REPO).as_posix().replace("/", ".") for path in (REPO / "csd").glob("*/__init__.py")}
+    assert {"csd.env", "csd.learn"} <= packages
+    # The config package is shared, so csd's own rule holds it.
+    assert {_room(p) for p in packages} <= set(ROOMS) and _room("csd.config.schema") == "csd"
+
+
+@pytest.mark.parametrize("path, source, expected", [
+    ("csd/env/probe.py", "from csd.learn.objectives import skill_prior\n", "csd/env/probe.py:1 imports csd.learn.objectives"),
+    ("csd/env/probe.py", "def f():\n    import csd.learn\n", "csd/env/probe.py:2 imports csd.learn"),
+    ("csd/env/sub/probe.py", "from ...learn import encoder\n", "csd/env/sub/probe.py:1 imports csd.learn"),
+    ("csd/probe.py", "from csd.env.skills import SkillPrior\n", "csd/probe.py:1 imports csd.env.skills"),
+    ("csd/config/probe.py", "from csd.learn import objectives\n", "csd/config/probe.py:1 imports csd.learn"),
+])
+def test_a_planted_import_across_the_rooms_is_reported(tmp_path, path, source, expected):
+    (tmp_path / path).parent.mkdir(parents=True)
+    (tmp_path / path).write_text(source)
+    assert room_violations(tmp_path) == [expected]
+    # The learning side may import the env side.
+    (tmp_path / path).write_text("")
+    (tmp_path / "csd" / "learn").mkdir(parents=True, exist_ok=True)
+    (tmp_path / "csd" / "learn" / "probe.py").write_text("from csd.env.skills import SkillPrior\n")
+    assert room_violations(tmp_path) == []
 
 
 def test_every_installed_package_has_a_rule():
