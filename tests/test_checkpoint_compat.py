@@ -37,20 +37,29 @@ def test_old_checkpoint_resumes_in_its_own_env(tmp_path, name, iterations):
         iterations, iterations + 1, {"iterations": [iterations, iterations + 1]})
 
 
-def test_old_anymal_checkpoint_evaluates_goals(tmp_path):
+# What these evaluations gave at revision cdfda9e (before the modules moved into csd/env and csd/learn): the
+# same checkpoint, goals and physics give the same numbers.
+GOAL_FINAL_ERRORS = [2.399684155576891, 1.5998784489498414]
+COVERAGE_DISTANCES = [5.137937469217789, 4.740724798612628, 2.803235929846496, 2.451460623855175,
+                      7.639283193037157, 6.43164040121687, 2.9930149733970826, 2.2223589027003836]
+
+
+def test_old_anymal_checkpoint_evaluates_goals_as_before(tmp_path):
     out = tmp_path / "goal"
     assert main(["eval", "goal", "--checkpoint", str(DATA / "anymal_model_1.pt"), "--device", "cpu",
                  "--random-goals", "2", "--steps", "10", "--out", str(out)]) == 0
     result = json.loads((out / "goal.json").read_text())
     assert result["worlds"] == 2 and 0.0 <= result["summary"]["success_rate"] <= 1.0
+    assert [g["final_error"] for g in result["goals"]] == pytest.approx(GOAL_FINAL_ERRORS, rel=1e-5)
 
 
-def test_old_pointmass_checkpoint_evaluates_coverage(tmp_path):
+def test_old_pointmass_checkpoint_evaluates_coverage_as_before(tmp_path):
     out = tmp_path / "coverage"
     assert main(["eval", "coverage", "--checkpoint", str(DATA / "pointmass_model_2.pt"), "--device", "cpu",
                  "--directions", "4", "--magnitudes", "2", "--out", str(out)]) == 0
     result = json.loads((out / "coverage.json").read_text())
     assert len(result["distance"]) == 8 and result["env"] == "pointmass"
+    assert result["distance"] == pytest.approx(COVERAGE_DISTANCES, rel=1e-6)
 
 
 def test_old_anymal_checkpoint_keeps_the_drive_and_reward_it_was_trained_with():

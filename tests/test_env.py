@@ -152,7 +152,7 @@ def test_contact_gap_and_buffer_sizes_change_cost_not_dynamics():
         assert not env.scene.overflow_bits.numpy().any(), name
     assert contacts["default"] < contacts["wide"] / 2, contacts
     assert rows["default"] < rows["wide"] / 2, rows
-    torch.testing.assert_close(states["default"], states["wide"], rtol=0.0, atol=1e-6)
+    assert torch.equal(states["default"], states["wide"])
 
 
 def test_overflow_counts_full_buffers_not_iteration_limits():

@@ -3,6 +3,7 @@
 from types import SimpleNamespace
 
 import numpy as np
+import torch
 import warp as wp
 
 from kernels.constants import RunConstants
@@ -66,7 +67,6 @@ def test_time_out_base_contact_and_nan() -> None:
 
 
 def test_reset_mask_is_a_torch_bool_view() -> None:
-    torch = __import__("pytest").importorskip("torch")
     buf = Buffers(np.zeros(W))
     t = wp.to_torch(buf.reset_mask)
     assert t.dtype == torch.bool and t.data_ptr() == buf.reset_mask.ptr
