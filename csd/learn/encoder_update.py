@@ -6,7 +6,7 @@ step, a dual step on λ where the method has one, and the method's own update (D
 features) (see :mod:`csd.learn.objectives`). On the stock path every step runs eagerly and the means are read
 back at the end; on the fast path the steps are a :class:`csd.learn.sync_free.MiniBatchStep` (replayed as a
 CUDA graph where the method's step can be captured, ``Objective.graphable``) and the means stay on the
-device until the update's one read-back.
+device until the update's closing read-back.
 """
 
 from __future__ import annotations

@@ -23,7 +23,8 @@ Two learning paths with the same maths, chosen by ``fast_update`` (:class:`csd.c
 
 * stock: rsl-rl's ``PPO.update`` and a plain encoder loop (one host sync per mini-batch);
 * fast (:class:`csd.learn.policy_update.FastPolicyUpdate` and the encoder update's fast path, both built from
-  :mod:`csd.learn.sync_free`): losses summed on the device and read once per update, the adaptive learning
+  :mod:`csd.learn.sync_free`): losses summed on the device and read once, at the end of the update (the
+  rollout's rewards are read once at its start), the adaptive learning
   rate decided on the device, fused Adam, and on CUDA each mini-batch step replayed as a CUDA graph and
   the encoder update on a second stream beside the PPO update. The actor's forward in the update does not draw the discarded action sample rsl-rl draws, so
   the random stream after an update differs from the stock path's (the maths does not). It covers
@@ -100,8 +101,9 @@ class SkillPPO(PPO):
 
     Args:
         actor, critic, storage: as for :class:`rsl_rl.algorithms.PPO` (built by ``construct_algorithm``).
-        skill_cfg: ``{"skill": SkillConfig dict, "objective": ObjectiveConfig dict, "episode_length": N}``
-            (see :func:`train.skill_runner.rsl_rl_cfg`).
+        skill_cfg: ``{"skill": SkillConfig dict, "objective": ObjectiveConfig dict, "episode_length": N,
+            "encoder_columns": [start, stop] or None}`` (the state columns the encoder reads, ``None``: all; an
+            absent key reads as ``None``); see :func:`train.skill_runner.rsl_rl_cfg`.
         fast_update: take the fast learning path where it applies (see the module docstring). On CUDA
             its mini-batch steps replay as CUDA graphs, and the encoder update runs on a second CUDA
             stream while the PPO update runs (the two read the rollout and write disjoint state; the host
@@ -284,7 +286,7 @@ class SkillPPO(PPO):
         # (pytorch/pytorch#120996). After both updates are queued, the host waits there for both; before
         # the encoder update, it would hold that update back until the PPO update had run.
         self.policy_update.finish()
-        # The update's one host sync.
+        # The update's closing read (docs/ARCHITECTURE.md, "Host reads").
         values = torch.cat((policy, self.policy_update.lr.view(1), encoder, self.lagrange.value.view(1))).tolist()
         loss_dict = dict(zip(("value", "surrogate", "entropy"), values[:3]))
         self.learning_rate = values[4]
