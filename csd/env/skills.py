@@ -12,7 +12,7 @@
 * ``categorical``: one of K skills, uniformly, as a one-hot row of width K (CASSI, DOMiNiC).
 
 Two skill hooks: :class:`SkillSampler` draws from a prior (training), :class:`SkillWriter` writes the skills
-it is given (evaluation).
+it is given (what :meth:`csd.env.contract.SkillEnv.set_skills` installs for evaluation).
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ class SkillSampler:
 class SkillWriter:
     """Skill hook that writes the skills it holds (``self.z``, (N, d)) into the env's z for the masked worlds.
 
-    Installing it with ``env.set_skill_sampler`` writes all worlds and re-packs the observations at once,
+    Installed (by ``SkillEnv.set_skills``), it writes all worlds and the observations are re-packed at once,
     which is how an evaluation sets z every step without resetting a world; worlds that reset
     mid-rollout get the same skills again.
     """
