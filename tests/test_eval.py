@@ -14,7 +14,7 @@ from PIL import Image
 from csd import config as C
 from csd import metrics
 from csd.goal import GoalController
-from csd.pointmass import PointMassEnv
+from csd.env.pointmass import PointMassEnv
 from train.cli import main
 from train.evaluation import cli as eval_cli
 from train.evaluation.compare import CURVE_TAGS, read_curves
@@ -149,6 +149,10 @@ def test_export_command(checkpoint, tmp_path):
     assert main(["eval", "export", "--checkpoint", str(checkpoint), "--out", str(tmp_path)]) == 0
     info = json.loads((tmp_path / "export.json").read_text())
     assert max(info["onnx_max_abs_error"].values()) < 1e-5
+    # The point mass's actions command a velocity, which the goal-tracking controller outputs.
+    speed = PointMassEnv(1).max_speed
+    assert info["files"]["goal_policy"]["outputs"] == {"velocity": 2}
+    assert (info["target_offset"], info["target_scale"]) == ([0.0, 0.0], speed)
     for name in ("policy.onnx", "encoder.onnx", "goal_policy.onnx", "policy.pt", "encoder.pt", "goal_policy.pt"):
         assert (tmp_path / name).stat().st_size > 0
     slim = tmp_path / info["inference_checkpoint"]
@@ -285,16 +289,10 @@ def test_record_errors_name_the_flag(checkpoint, tmp_path, capsys, monkeypatch):
 
 @pytest.mark.slow
 def test_goal_on_anymal_with_recording(tmp_path):
-    from csd.env_registry import build_env
-    from csd.skills import SkillSampler
-    from train.runner import SkillRunner
+    from train.skill_runner import build_run
 
     cfg = _tiny_config(tmp_path / "run", 2, skill_dim=3)
-    env = build_env(cfg, "cpu")
-    sampler = SkillSampler(3, 5.0, 0, "cpu")
-    env.set_skill_sampler(sampler)
-    SkillRunner(env, cfg, tmp_path / "run", "cpu", sampler).save(tmp_path / "run" / "model_0.pt")
-    del env
+    build_run(cfg, "cpu", tmp_path / "run").save(tmp_path / "run" / "model_0.pt")
     goals = tmp_path / "goals.csv"
     goals.write_text("x,y,yaw\n1.0,0.0,1.57\n0.0,-1.0,0.0\n")
     out = tmp_path / "out"

@@ -10,7 +10,6 @@ graph per size.
 from __future__ import annotations
 
 import contextlib
-import io
 import itertools
 import math
 
@@ -19,13 +18,13 @@ import torch
 from rsl_rl.modules import MLP
 
 from csd import config as C
-from csd.encoder import SkillEncoder
-from csd.fast_update import LR_MIN, WARMUP_STEPS, adaptive_learning_rate, mlp_forward
-from csd.objectives import skill_prior
-from csd.ppo import MEAN_LR
-from csd.pointmass import PointMassEnv
-from csd.skills import SkillSampler
-from train.runner import SkillRunner
+from csd.learn.encoder import SkillEncoder
+from csd.learn.sync_free import LR_MIN, WARMUP_STEPS, adaptive_learning_rate
+from csd.learn.mlp import mlp_forward
+from csd.learn.objectives import skill_prior
+from csd.learn.skill_ppo import MEAN_LR
+from csd.env.pointmass import PointMassEnv
+from train.skill_runner import SkillRunner, build_run
 
 ENVS = 16
 STEPS = 10
@@ -48,12 +47,9 @@ def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, tf32: bool =
 
 
 def _runner(cfg: C.TrainConfig, device: str) -> SkillRunner:
-    torch.manual_seed(0)
     prior = skill_prior(cfg.skill, cfg.objective.method)
     env = PointMassEnv(ENVS, episode_length=EPISODE, skill_dim=prior.width, device=device)
-    env.set_skill_sampler(SkillSampler.of(prior, 0, device))
-    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models
-        runner = SkillRunner(env, cfg, None, device)
+    runner = build_run(cfg, device, env=env, seed=0)
     runner.alg.train_mode()
     return runner
 
@@ -336,7 +332,7 @@ def test_cuda_graphs_match_the_stock_path(method, schedule, desired_kl, monkeypa
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 def test_a_graphed_step_replays_one_capture_per_mini_batch_size_as_the_eager_step_runs():
-    from csd.fast_update import MiniBatchStep, fused_adam
+    from csd.learn.sync_free import MiniBatchStep, fused_adam
 
     torch.manual_seed(0)
     layers = {name: torch.nn.Linear(4, 3).cuda() for name in ("eager", "graphed")}
@@ -377,7 +373,7 @@ def test_the_graphed_updates_are_queued_without_a_host_sync(anymal_runner):
     """The second update's PPO and encoder steps are queued with torch's sync debugging set to raise: a
     sync there would hold the encoder update's queueing until the PPO update has run, and so take away
     their overlap. (The first update captures its graphs.)"""
-    _, runner = anymal_runner("cuda:0")
+    runner = anymal_runner("cuda:0")
     alg, checked = runner.alg, []
 
     @contextlib.contextmanager
@@ -402,7 +398,7 @@ def test_the_graphed_updates_are_queued_without_a_host_sync(anymal_runner):
 @pytest.mark.gpu
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="CUDA graphs need a CUDA device")
 def test_a_step_that_cannot_be_captured_runs_eagerly_and_random_draws_still_work():
-    from csd.fast_update import MiniBatchStep, fused_adam
+    from csd.learn.sync_free import MiniBatchStep, fused_adam
 
     torch.manual_seed(0)
     weights = {name: torch.nn.Linear(4, 1).cuda() for name in ("eager", "fallback")}

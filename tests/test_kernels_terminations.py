@@ -3,9 +3,10 @@
 from types import SimpleNamespace
 
 import numpy as np
+import torch
 import warp as wp
 
-from kernels.model import Model
+from kernels.constants import RunConstants
 from kernels.terminations import compute_terminations
 
 W = 7
@@ -23,7 +24,7 @@ class Buffers:
 
     def step(self, joint_q, joint_qd, contact, max_len: int, on_base_contact: bool) -> None:
         a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
-        m = Model()
+        m = RunConstants()
         m.contact_threshold, m.max_episode_length, m.terminate_on_base_contact = THRESHOLD, max_len, on_base_contact
         given = SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), contact_force=a(contact))
         compute_terminations(m, SimpleNamespace(**vars(given), **vars(self)))
@@ -66,7 +67,6 @@ def test_time_out_base_contact_and_nan() -> None:
 
 
 def test_reset_mask_is_a_torch_bool_view() -> None:
-    torch = __import__("pytest").importorskip("torch")
     buf = Buffers(np.zeros(W))
     t = wp.to_torch(buf.reset_mask)
     assert t.dtype == torch.bool and t.data_ptr() == buf.reset_mask.ptr

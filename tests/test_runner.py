@@ -16,10 +16,11 @@ import torch
 import torch.multiprocessing as mp
 
 from csd import config as C
-from csd.pointmass import PointMassEnv, PointMassSettings
-from csd.skills import SkillSampler
-from train.cli import main
-from train.runner import QUICK_CPU, SkillRunner, train, variant_env
+from csd.env.pointmass import PointMassEnv, PointMassSettings
+from csd.env.skills import SkillSampler
+from train.cli import build_parser, main
+from train.runner import QUICK_CPU, SkillRunner, apply_variant, train, variant_preset
+from train.skill_runner import build_run
 
 EPISODE = 10
 ENVS = 16
@@ -52,16 +53,16 @@ def _env(skill_dim: int = 2) -> PointMassEnv:
 def point_mass_cli(monkeypatch):
     """`csd train` builds a point mass of its config's size (of class ``built.env_class``) instead of the ANYmal
     env; ``built`` lists the (num_envs, episode_length, skill_dim) of each env built."""
-    import train.runner
+    import train.skill_runner
 
     built = []
 
-    def build_env(cfg, device, kind="anymal", settings=None):
+    def build_env(cfg, device, skill_dim, kind="anymal", settings=None):
         built.append((cfg.env.num_envs, cfg.env.episode_length, cfg.skill.skill_dim))
         return built.env_class(cfg.env.num_envs, episode_length=cfg.env.episode_length, skill_dim=cfg.skill.skill_dim)
 
     built = type("Built", (list,), {"env_class": PointMassEnv})()
-    monkeypatch.setattr(train.runner, "build_env", build_env)
+    monkeypatch.setattr(train.skill_runner, "build_env", build_env)
     return built
 
 
@@ -79,7 +80,7 @@ def test_run_directory_holds_config_git_checkpoints_and_events(tmp_path):
     assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_2.pt", "model_3.pt"]
     assert C.load(C.TrainConfig, run / "config.json") == dataclasses.replace(
         _cfg(tmp_path / "run", iterations=3),
-        env=variant_env(C.EnvConfig(num_envs=ENVS, episode_length=EPISODE), "full"),  # the size of the env it ran
+        env=C.EnvConfig(num_envs=ENVS, episode_length=EPISODE),  # the size of the env it ran
     )
     git = json.loads((run / "git.json").read_text())
     assert set(git) == {"revision", "dirty"}
@@ -100,7 +101,7 @@ def test_every_iteration_logs_its_losses_at_its_own_step(tmp_path):
 
 
 def test_a_non_finite_encoder_update_raises_before_any_checkpoint(tmp_path, monkeypatch):
-    from csd.objectives import objective_class
+    from csd.learn.objectives import objective_class
 
     ours = objective_class("ours")
     loss = ours.encoder_loss
@@ -367,20 +368,70 @@ def test_max_minutes_stops_after_the_iteration_that_passes_it_with_a_checkpoint(
     assert torch.load(resumed / "model_4.pt", weights_only=False)["iter"] == 4
 
 
-def test_variants_derive_the_papers_ablations():
+def test_variants_preset_the_papers_ablations():
     env = C.EnvConfig()
-    full = variant_env(env, "full")
-    assert full.reward_terms == env.reward_terms and full.terminate_on_base_contact
-    bare = variant_env(env, "intrinsic-only")
-    assert bare.reward_terms == () and not bare.terminate_on_base_contact
-    term = variant_env(env, "termination")
-    assert term.reward_terms == () and term.terminate_on_base_contact
-    contact = variant_env(env, "contact-avoidance")
-    assert contact.reward_terms == ("collisions",) and contact.terminate_on_base_contact
-    assert contact.reward_weights == (dict(zip(env.reward_terms, env.reward_weights))["collisions"],)
-    assert variant_env(variant_env(env, "contact-avoidance"), "contact-avoidance") == contact
+    weights = dict(zip(env.reward_terms, env.reward_weights))
+    assert variant_preset(env, "full") == {"env.terminate_on_base_contact": True}
+    assert variant_preset(env, "intrinsic-only") == {
+        "env.reward_terms": (), "env.reward_weights": (), "env.terminate_on_base_contact": False}
+    assert variant_preset(env, "termination") == {
+        "env.reward_terms": (), "env.reward_weights": (), "env.terminate_on_base_contact": True}
+    assert variant_preset(env, "contact-avoidance") == {
+        "env.reward_terms": ("collisions",), "env.reward_weights": (weights["collisions"],),
+        "env.terminate_on_base_contact": True}
+    # Without the term configured, contact avoidance takes its default weight.
+    bare = dataclasses.replace(env, reward_terms=("energy",), reward_weights=(7.0,))
+    assert variant_preset(bare, "contact-avoidance")["env.reward_weights"] == (weights["collisions"],)
     with pytest.raises(ValueError, match="variant"):
-        variant_env(env, "everything")
+        variant_preset(env, "everything")
+
+
+@pytest.mark.parametrize("variant", ["full", "intrinsic-only", "termination", "contact-avoidance"])
+def test_a_variant_fills_in_only_the_fields_not_given(variant):
+    cfg = C.TrainConfig(variant=variant, env=C.EnvConfig(num_envs=3))
+    preset = variant_preset(cfg.env, variant)
+    applied = apply_variant(cfg, {"variant", "env.num_envs"})
+    assert applied.env.num_envs == 3
+    for path, value in preset.items():
+        assert getattr(applied.env, path.split(".")[-1]) == value, path
+    # A given field that agrees with the variant is kept, and so is every field the variant does not set.
+    agreeing = apply_variant(applied, {"variant", *preset})
+    assert agreeing == applied
+
+
+@pytest.mark.parametrize("variant, flags, says", [
+    ("full", ["--no-terminate-on-base-contact"], "--no-terminate-on-base-contact contradicts --variant full, "
+                                                 "which sets --terminate-on-base-contact"),
+    ("intrinsic-only", ["--terminate-on-base-contact"], "--terminate-on-base-contact contradicts --variant "
+                                                        "intrinsic-only, which sets --no-terminate-on-base-contact"),
+    ("termination", ["--reward-terms", "collisions", "--reward-weights", "2"],
+     "--reward-terms collisions --reward-weights 2.0 contradicts --variant termination, which sets --reward-terms "
+     "--reward-weights"),
+])
+def test_a_flag_that_contradicts_the_variant_stops_the_run_naming_both(tmp_path, point_mass_cli, capsys, variant,
+                                                                       flags, says):
+    variant_flags = [] if variant == "full" else ["--variant", variant]  # full is the default
+    assert main(["train", *FLAGS, *variant_flags, *flags, "--iterations", "1", "--run-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and says in err, err
+    assert point_mass_cli == [] and not list(tmp_path.iterdir())
+    # The same config and flags, given in code, are refused alike.
+    args = build_parser().parse_args(["train", *variant_flags, *flags])
+    cfg = dataclasses.replace(C.from_args(C.TrainConfig, args), run_dir=str(tmp_path), device="cpu")
+    with pytest.raises(ValueError, match="contradicts --variant"):
+        train(cfg, given=C.given_fields(C.TrainConfig, args))
+    assert point_mass_cli == []
+
+
+def test_the_variant_and_the_flags_that_agree_with_it_run_and_config_json_records_them(tmp_path, point_mass_cli):
+    assert main(["train", *FLAGS, "--variant", "intrinsic-only", "--no-terminate-on-base-contact",
+                 "--iterations", "1", "--run-dir", str(tmp_path / "a")]) == 0
+    env = C.load(C.TrainConfig, tmp_path / "a" / "config.json").env
+    assert (env.reward_terms, env.reward_weights, env.terminate_on_base_contact) == ((), (), False)
+    # A config file states the fields it holds, so a run's config.json repeats the run, variant and all.
+    assert main(["train", "--config", str(tmp_path / "a" / "config.json"), "--run-dir", str(tmp_path / "b")]) == 0
+    assert C.load(C.TrainConfig, tmp_path / "b" / "config.json") == dataclasses.replace(
+        C.load(C.TrainConfig, tmp_path / "a" / "config.json"), run_dir=str(tmp_path / "b"))
 
 
 def test_compute_returns_adds_the_intrinsic_reward_and_process_env_step_keeps_the_successor(tmp_path):
@@ -416,30 +467,31 @@ _SCALAR_READS = (torch.ops.aten._local_scalar_dense.default, torch.ops.aten.is_n
                  torch.ops.aten.nonzero.default)
 
 
-def _scalar_reads(log) -> list[str]:
-    return [str(f) for f in log.funcs if f in _SCALAR_READS]
+def _scalar_reads(funcs: list) -> list[str]:
+    return [str(f) for f in funcs if f in _SCALAR_READS]
 
 
-def test_the_collection_step_reads_nothing_back_to_the_host(rollout_step, op_log):
-    """The CPU twin of the GPU test of the same step (which raises on every synchronising call): here the
-    scalar reads that would be host syncs on a GPU, so CI catches one added to the rollout loop."""
-    step, obs, stats = rollout_step("cpu")
-    with torch.inference_mode():
-        for _ in range(3):  # lazily built state outside the check, as in the GPU test
-            obs = step(obs)
-        with op_log() as log:
-            for _ in range(10):  # crosses an episode end: resets and episode logs included
-                obs = step(obs)
-    assert not _scalar_reads(log)
-    assert stats.means()
-    with op_log() as log:  # the check sees a read where there is one
-        float(obs["policy"].sum())
-    assert _scalar_reads(log) == ["aten._local_scalar_dense.default"]
+def test_the_rollout_reads_the_device_once(anymal_runner, stage_marks, op_log):
+    """``SkillRunner.learn``'s collection, on the CPU: the scalar reads that would be host syncs on a GPU, so CI
+    catches one added to the rollout loop (the GPU twin in test_gpu.py raises on every synchronising call). The
+    rollout's one read is its finiteness check, after the last step."""
+    runner = anymal_runner("cpu")
+    steps = runner.cfg["num_steps_per_env"]
+    assert steps > runner.env.max_episode_length  # the rollout crosses episode ends: resets and episode logs
+    runner.learn(1)  # lazily built state outside the check
+    with op_log() as log:
+        marks = stage_marks(runner, at=lambda: len(log.funcs)).marks
+        runner.learn(1)
+    returns = next(at for name, at in marks if name == "returns")
+    checks = [at for name, at in marks if name == "check_finite"]
+    assert len(checks) == steps + 1
+    assert not _scalar_reads(log.funcs[:checks[-1]])
+    assert _scalar_reads(log.funcs[checks[-1]:returns]) == ["aten.is_nonzero.default"]  # bool(finite)
 
 
 def test_actions_are_drawn_from_the_policy_gaussian_without_torch_normal(tmp_path, monkeypatch):
     """torch.normal(μ, σ) reads σ ≥ 0 back to the host on every call (a sync per env step on a GPU)."""
-    from csd.ppo import SyncFreeGaussian
+    from csd.learn.skill_ppo import SyncFreeGaussian
 
     torch.manual_seed(0)
     cfg = _cfg(tmp_path)
@@ -560,15 +612,13 @@ def test_episode_means_weight_each_step_by_the_worlds_that_ended(tmp_path):
 def test_random_episode_start_spreads_the_anymal_worlds_resets():
     """The runner writes random start points into the counter the env's kernels read (not a rebound
     tensor), so the first time-outs come at different steps for different worlds."""
-    from csd.anymal_env import AnymalEnv
+    from csd.env.anymal import AnymalEnv
 
     length = 12
     cfg = C.TrainConfig(device="cpu", seed=1, env=C.EnvConfig(num_envs=8, episode_length=length),
                         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4))
     env = AnymalEnv(cfg.env, device="cpu")
-    sampler = SkillSampler(cfg.skill.skill_dim, cfg.skill.skill_radius, 0, env.device)
-    env.set_skill_sampler(sampler)
-    runner = SkillRunner(env, cfg, None, "cpu", sampler)
+    runner = build_run(cfg, "cpu", env=env)
     view = env.episode_length_buf
     torch.manual_seed(0)
     runner.learn(0, init_at_random_ep_len=True)

@@ -1,24 +1,28 @@
-"""The training runner: an rsl-rl ``OnPolicyRunner`` around :class:`csd.ppo.SkillPPO`: its training loop,
+"""The training runner: an rsl-rl ``OnPolicyRunner`` around :class:`csd.learn.skill_ppo.SkillPPO`: its training loop,
 TensorBoard scalars and checkpoints (what :func:`train.runner.train` runs)."""
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import math
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
 from csd.config import TrainConfig, to_dict
-from csd.encoder import encoder_columns
-from csd.ppo import SkillPPO
-from csd.skill_env import SkillEnv
-from csd.skills import SkillSampler
+from csd.learn.encoder import encoder_columns
+from csd.env.registry import DEFAULT_KIND, build_env
+from csd.learn.objectives import skill_prior
+from csd.learn.skill_ppo import SkillPPO
+from csd.env.contract import SkillEnv
+from csd.env.skills import SkillSampler
 from csd.timing import StageTimer, untimed
 from train import run_dir as rd
 from train.checkpoint import SIGNATURE_DEFAULTS, read_checkpoint
@@ -27,12 +31,12 @@ from train.signals import Stopped, StopSignals
 
 def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int, int] | None = None) -> dict:
     """The rsl-rl runner configuration of a training config (a fresh dict; rsl-rl mutates parts of it);
-    ``encoder_columns``: the state columns the encoder reads (:func:`csd.encoder.encoder_columns`), ``None``: all.
+    ``encoder_columns``: the state columns the encoder reads (:func:`csd.learn.encoder.encoder_columns`), ``None``: all.
 
     Keys: ``num_steps_per_env``, ``save_interval``, ``obs_groups`` (actor ← policy, critic ← critic),
-    ``check_for_nan``, ``algorithm`` (``class_name`` = :class:`csd.ppo.SkillPPO`, the PPO table of
+    ``check_for_nan``, ``algorithm`` (``class_name`` = :class:`csd.learn.skill_ppo.SkillPPO`, the PPO table of
     :class:`csd.config.PPOConfig`, its learning-path switches and ``skill_cfg``), ``actor`` and ``critic`` (rsl-rl ``MLPModel``,
-    ELU, the Gaussian action distribution on the actor, sampled without a host sync: :class:`csd.ppo.SyncFreeGaussian`).
+    ELU, the Gaussian action distribution on the actor, sampled without a host sync: :class:`csd.learn.skill_ppo.SyncFreeGaussian`).
     """
     p = cfg.ppo
     return {
@@ -41,7 +45,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int
         "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
         "check_for_nan": True,
         "algorithm": {
-            "class_name": "csd.ppo:SkillPPO",
+            "class_name": "csd.learn.skill_ppo:SkillPPO",
             "num_learning_epochs": p.num_learning_epochs,
             "num_mini_batches": p.num_mini_batches,
             "clip_param": p.clip_param,
@@ -65,7 +69,7 @@ def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int
             "activation": "elu",
             "obs_normalization": p.obs_normalization,
             "distribution_cfg": {
-                "class_name": "csd.ppo:SyncFreeGaussian",
+                "class_name": "csd.learn.skill_ppo:SyncFreeGaussian",
                 "init_std": p.init_noise_std,
                 "std_type": "scalar",
             },
@@ -92,6 +96,8 @@ class SkillRunner(OnPolicyRunner):
 
     alg: SkillPPO
     clock = staticmethod(time.monotonic)  # the wall clock max_minutes is measured by
+    networks: str = ""
+    """rsl-rl's description of the networks, where :func:`build_run` kept it."""
 
     def __init__(
         self, env: SkillEnv, cfg: TrainConfig, run_dir: Path | None, device: str, skill_sampler: SkillSampler | None = None
@@ -370,3 +376,25 @@ class SkillRunner(OnPolicyRunner):
                 self.env.load_state_dict(loaded["env_state"])
         return loaded["infos"]
 
+
+
+def build_run(cfg: TrainConfig, device: str, run_dir: Path | None = None, env: SkillEnv | None = None,
+              kind: str = DEFAULT_KIND, settings: dict[str, Any] | None = None, seed: int | None = None) -> SkillRunner:
+    """The run of ``cfg`` on ``device``, as ``csd train``, ``csd profile``, ``csd eval`` and the tests build it:
+    torch seeded with ``seed`` (default ``cfg.seed``), the env (``env``, else a new one of ``kind`` with
+    ``settings``, its reset randomisation seeded alike), its skill sampler of the run's prior (seeded alike) and
+    the runner (``run_dir``: where it writes; ``None``: nowhere). rsl-rl's description of the networks goes to
+    ``runner.networks``, not stdout.
+    """
+    seed = cfg.seed if seed is None else seed
+    prior = skill_prior(cfg.skill, cfg.objective.method)
+    torch.manual_seed(seed)
+    if env is None:
+        env = build_env(dataclasses.replace(cfg, seed=seed), device, prior.width, kind, settings)
+    sampler = SkillSampler.of(prior, seed, env.device)
+    env.set_skill_sampler(sampler)
+    networks = io.StringIO()
+    with contextlib.redirect_stdout(networks):  # rsl-rl prints the networks as it builds them
+        runner = SkillRunner(env, cfg, run_dir, device, sampler)
+    runner.networks = networks.getvalue()
+    return runner

@@ -30,14 +30,14 @@ from tensordict import TensorDict
 
 from csd.checks import check_device
 from csd.config import EnvConfig, TrainConfig
-from csd.skill_env import DISTANCE_MAX, DISTANCE_MEAN, SkillEnv
-from csd.skills import SkillHook
+from csd.env.contract import DISTANCE_MAX, DISTANCE_MEAN, ActionMeaning, SkillEnv
+from csd.env.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
 from kernels.data import Data, Observations
 from kernels.layout import NUM_JOINTS
-from kernels.model import Model
+from kernels.constants import RunConstants
 
 # The buffers that carry an episode from one step to the next (the rest are rewritten before they are
 # read; the observations are repacked from these): with the scene's state, what state_dict() saves.
@@ -79,7 +79,7 @@ class AnymalEnv(SkillEnv):
 
         # Newton loads in seconds: imported here, not with the module, which the env registry (and so every
         # command's parser) imports for the class's kind.
-        from csd.scene import Scene
+        from csd.env.scene import Scene
 
         self.scene = s = Scene(cfg.scene, world_count=cfg.num_envs, device=device, armature=cfg.control.armature)
         if abs(s.physics_dt - cfg.control.sim_dt) > 1e-9:
@@ -89,9 +89,11 @@ class AnymalEnv(SkillEnv):
             )
         W = self.num_envs
         robot = s.robot
+        self.action_meaning = ActionMeaning("joint_position", tuple(float(q) for q in robot.nominal_q),
+                                            cfg.control.action_scale)
 
         c = cfg.control
-        self.m = m = Model()
+        self.m = m = RunConstants()
         m.q_index, m.qd_index = s.joint_q_index, s.joint_qd_index
         m.q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
         m.base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
