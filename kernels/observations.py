@@ -29,8 +29,8 @@ function, so the two can never disagree.
 
 import warp as wp
 
-from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
 from kernels.constants import RunConstants, launch
+from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
 
 Fields = tuple[tuple[str, int], ...]
 

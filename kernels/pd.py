@@ -6,8 +6,8 @@ Canonical joint order on the action side; Newton's columns of ``joint_q`` / ``jo
 
 import warp as wp
 
-from kernels.layout import NUM_JOINTS
 from kernels.constants import RunConstants, launch
+from kernels.layout import NUM_JOINTS
 
 
 @wp.kernel

@@ -11,8 +11,8 @@ The kernel writes Newton's joint coordinates only; the caller still runs forward
 
 import warp as wp
 
-from kernels.layout import NUM_JOINTS
 from kernels.constants import RunConstants, launch
+from kernels.layout import NUM_JOINTS
 
 
 @wp.kernel

@@ -31,8 +31,8 @@ term scores 0 so one diverged world cannot poison a PPO batch; terminations coun
 
 import warp as wp
 
-from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
 from kernels.constants import RunConstants, launch
+from kernels.layout import FOOT_GROUP0, NUM_JOINTS, NUM_LEGS
 
 TERMS: tuple[str, ...] = (
     "collisions",

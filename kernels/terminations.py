@@ -7,8 +7,8 @@ that ran out of time *without* terminating, so rsl-rl bootstraps exactly the tru
 
 import warp as wp
 
-from kernels.layout import BASE_GROUP
 from kernels.constants import RunConstants, launch
+from kernels.layout import BASE_GROUP
 
 
 @wp.kernel

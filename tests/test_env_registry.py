@@ -4,14 +4,13 @@ the contract as the ANYmal env does (tests/test_env.py)."""
 from __future__ import annotations
 
 import pytest
-
 import torch
 
-from csd.env.anymal import AnymalEnv
 from csd.config import EnvConfig, TrainConfig
-from csd.env.registry import DEFAULT_KIND, ENVS, build_env, env_class, policy_dt
-from csd.env.pointmass import PointMassEnv
+from csd.env.anymal import AnymalEnv
 from csd.env.contract import SkillEnv
+from csd.env.pointmass import PointMassEnv
+from csd.env.registry import DEFAULT_KIND, ENVS, build_env, env_class, policy_dt
 
 
 def test_the_kinds_checkpoints_name_build_their_envs():

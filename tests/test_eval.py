@@ -13,8 +13,8 @@ from PIL import Image
 
 from csd import config as C
 from csd import metrics
-from csd.goal import GoalController
 from csd.env.pointmass import PointMassEnv
+from csd.goal import GoalController
 from train.cli import main
 from train.evaluation import cli as eval_cli
 from train.evaluation.compare import CURVE_TAGS, read_curves

@@ -11,9 +11,9 @@ import torch
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from csd.learn.encoder import SkillEncoder
 from csd.export import ExportSpec, export
 from csd.goal import GoalController
+from csd.learn.encoder import SkillEncoder
 from kernels.observations import POLICY_DIM, STATE_DIM, STATE_FIELDS, slices
 
 S = slices(STATE_FIELDS)

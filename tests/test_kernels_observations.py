@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels.data import Observations
 from kernels.constants import RunConstants
+from kernels.data import Observations
 from kernels.observations import (
     CRITIC_DIM,
     CRITIC_FIELDS,

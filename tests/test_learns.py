@@ -21,8 +21,8 @@ import pytest
 import torch
 
 from csd import config as C
-from csd.learn.objectives import skill_prior
 from csd.env.pointmass import PointMassEnv, PointMassSettings
+from csd.learn.objectives import skill_prior
 from train.runner import SkillRunner, train
 from train.skill_runner import build_run
 

@@ -11,9 +11,9 @@ import torch
 import torch.nn.functional as F
 
 from csd.config import ObjectiveConfig, SkillConfig
+from csd.env.skills import NORMAL_RADIUS
 from csd.learn.encoder import SkillEncoder, encoder_columns
 from csd.learn.objectives import LagrangeMultiplier, make_objective, skill_prior
-from csd.env.skills import NORMAL_RADIUS
 
 N = 10
 EPS = 1e-6

@@ -20,8 +20,8 @@ import numpy as np
 import torch
 import warp as wp
 
-from csd.env.anymal import AnymalEnv
 from csd.config import ControlConfig, EnvConfig
+from csd.env.anymal import AnymalEnv
 from kernels.rewards import TERMS
 
 

@@ -14,8 +14,8 @@ import torch
 
 from csd.checks import existing_file
 from csd.config import TrainConfig, from_dict
-from csd.env.registry import DEFAULT_KIND
 from csd.env.pointmass import PointMassEnv
+from csd.env.registry import DEFAULT_KIND
 
 TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",
                  "lagrange_optimizer_state_dict")

@@ -20,10 +20,9 @@ from typing import Any
 import torch
 
 from csd.checks import check_device, writable_folder
-from csd.config import (EnvConfig, TrainConfig, differences, flag, flag_text, preset, report_cpu_defaults,
-                        to_dict)
-from csd.env.registry import DEFAULT_KIND
+from csd.config import EnvConfig, TrainConfig, differences, flag, flag_text, preset, report_cpu_defaults, to_dict
 from csd.env.contract import SkillEnv
+from csd.env.registry import DEFAULT_KIND
 from train import run_dir as rd
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import SkillRunner, build_run

@@ -17,12 +17,12 @@ from rsl_rl.runners import OnPolicyRunner
 from tqdm import tqdm
 
 from csd.config import TrainConfig, to_dict
-from csd.learn.encoder import encoder_columns
+from csd.env.contract import SkillEnv
 from csd.env.registry import DEFAULT_KIND, build_env
+from csd.env.skills import SkillSampler
+from csd.learn.encoder import encoder_columns
 from csd.learn.objectives import skill_prior
 from csd.learn.skill_ppo import SkillPPO
-from csd.env.contract import SkillEnv
-from csd.env.skills import SkillSampler
 from csd.timing import StageTimer, untimed
 from train import run_dir as rd
 from train.checkpoint import SIGNATURE_DEFAULTS, read_checkpoint
@@ -375,7 +375,6 @@ class SkillRunner(OnPolicyRunner):
             if "env_state" in loaded:
                 self.env.load_state_dict(loaded["env_state"])
         return loaded["infos"]
-
 
 
 def build_run(cfg: TrainConfig, device: str, run_dir: Path | None = None, env: SkillEnv | None = None,

@@ -35,9 +35,9 @@ from csd.env.skills import SkillHook
 from csd.timing import StageTimer, untimed
 from kernels import observations as obs_k
 from kernels import pd, reset, rewards, terminations
+from kernels.constants import RunConstants
 from kernels.data import Data, Observations
 from kernels.layout import NUM_JOINTS
-from kernels.constants import RunConstants
 
 # The buffers that carry an episode from one step to the next (the rest are rewritten before they are
 # read; the observations are repacked from these): with the scene's state, what state_dict() saves.

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from csd.env.anymal import AnymalEnv
 from csd.config import TrainConfig
-from csd.env.pointmass import PointMassEnv
+from csd.env.anymal import AnymalEnv
 from csd.env.contract import SkillEnv
+from csd.env.pointmass import PointMassEnv
 
 ENVS: dict[str, type[SkillEnv]] = {cls.kind: cls for cls in (AnymalEnv, PointMassEnv)}
 """Every env class by its kind."""

@@ -19,8 +19,8 @@ from rsl_rl.utils import reduce_gradients_in_buckets
 from torch import nn
 
 from csd.config import ObjectiveConfig
-from csd.learn.sync_free import MiniBatchStep, fused_adam
 from csd.learn.objectives import LagrangeMultiplier, Objective
+from csd.learn.sync_free import MiniBatchStep, fused_adam
 
 ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error")
 """The means an encoder update logs, in the order of its device sums (and ``lambda`` after the update)."""

@@ -83,8 +83,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from csd.config import ObjectiveConfig, SkillConfig
-from csd.learn.encoder import Discriminators, SkillEncoder, SuccessorFeatures
 from csd.env.skills import NORMAL_RADIUS, SkillPrior
+from csd.learn.encoder import Discriminators, SkillEncoder, SuccessorFeatures
 
 Reduce = Callable[[torch.Tensor], torch.Tensor]
 """Sums a tensor over the ranks of a multi-GPU run, in place (the identity on one process)."""

@@ -7,8 +7,8 @@ import torch
 from rsl_rl.algorithms import PPO
 from torch import nn
 
-from csd.learn.sync_free import MiniBatchStep, adaptive_learning_rate
 from csd.learn.mlp import mlp_forward
+from csd.learn.sync_free import MiniBatchStep, adaptive_learning_rate
 
 
 class FastPolicyUpdate:

@@ -50,9 +50,9 @@ from rsl_rl.storage import RolloutStorage
 
 from csd.config import ObjectiveConfig, SkillConfig, from_dict
 from csd.learn.encoder_update import EncoderUpdate
+from csd.learn.objectives import LagrangeMultiplier, make_objective, skill_prior
 from csd.learn.policy_update import FastPolicyUpdate
 from csd.learn.sync_free import fused_adam, make_fused, plain_optimizer_state
-from csd.learn.objectives import LagrangeMultiplier, make_objective, skill_prior
 from csd.timing import StageTimer, untimed
 
 _GROUPS = ("policy", "critic", "state", "skill")

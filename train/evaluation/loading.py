@@ -13,10 +13,10 @@ from torch import nn
 import csd
 from csd.checks import check_device
 from csd.config import TrainConfig
-from csd.env.registry import DEFAULT_KIND
-from csd.learn.objectives import objective_class, skill_prior
 from csd.env.contract import SkillEnv
+from csd.env.registry import DEFAULT_KIND
 from csd.env.skills import SkillPrior
+from csd.learn.objectives import objective_class, skill_prior
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import SkillRunner, build_run
 
