@@ -59,8 +59,7 @@ def profile_train(cfg: TrainConfig, device: str, iterations: int, build_runner: 
     cuda = device.startswith("cuda")
     if cuda:
         reset_peak_memory(device)
-    with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints the models; stdout carries the report
-        runner = build_runner(cfg, device)
+    runner = build_runner(cfg, device)  # rsl-rl's print of the networks stays in runner.networks
     env, alg, steps = runner.env, runner.alg, cfg.ppo.num_steps_per_env
 
     def learn(n: int) -> float:
