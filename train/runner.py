@@ -31,8 +31,10 @@ __all__ = ["QUICK_CPU", "RESUMABLE", "SkillRunner", "apply_variant", "resumed_co
 
 QUICK_CPU = {"env.num_envs": 16, "iterations": 10}
 """The quick CPU run of ``--device auto`` without CUDA: these fields, where they were not given."""
-RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "device", "run_dir")
-"""The fields a resumed run may change (how long it runs, where, and how it checkpoints); the others are the run's."""
+RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "device", "run_dir", "video_interval",
+             "video_length", "video_envs")
+"""The fields a resumed run may change (how long it runs, where, how it checkpoints and films); the others are the
+run's."""
 
 
 def variant_preset(env: EnvConfig, variant: str) -> dict[str, Any]:

@@ -17,6 +17,10 @@ Viewer = Literal["viser", "gl", "usd", "null"]
 Mode = Literal["skill", "spread", "goal"]
 RECORD_SUFFIXES: dict[str, tuple[str, ...]] = {"viser": (".viser",), "usd": (".usd", ".usda", ".usdc")}
 """What ``--record`` writes with each viewer that records."""
+VIDEO_SUFFIXES = (".mp4", ".gif")
+"""What ``--video`` writes: H.264 in an mp4, or an animated GIF."""
+VIDEO_STEPS = 200
+"""Policy steps of a ``--video`` without ``--steps``: Isaac Lab's ``play.py --video_length`` default."""
 
 
 @dataclass(frozen=True)
@@ -33,7 +37,11 @@ class PlayConfig:
     port: int = opt(8080, "port of the viser server (0: any free port)")
     record: str = opt("", "write the session to this file: FILE.viser (viser, a page that plays back) or FILE.usd "
                           "(usd)")
-    steps: int = opt(0, "policy steps, then stop by itself; 0 = until stopped")
+    video: str = opt("", "render headless into this file instead of a viewer: FILE.mp4 or FILE.gif, one frame per "
+                         "policy step (real time), the camera following the worlds, the page's caption in each frame")
+    width: int = opt(640, "--video: frame width [px] (even)")
+    height: int = opt(360, "--video: frame height [px] (even)")
+    steps: int = opt(0, f"policy steps, then stop by itself; 0 = until stopped ({VIDEO_STEPS} with --video)")
     episode_length: int = opt(0, "policy steps before a world starts over; 0 = the run's episodes")
     device: str = opt("auto", "cuda:N, cpu, or auto (CUDA when present)")
     paused: bool = opt(False, "start paused (the page's Step advances one policy step)")
@@ -67,3 +75,12 @@ class PlayConfig:
                      f"the {self.viewer} viewer writes {' or '.join(suffixes)} files, got {self.record}")
         _require(self.viewer != "usd" or bool(self.record), c, "record",
                  "--viewer usd writes a file: pass --record FILE.usd")
+        for name in ("width", "height"):  # H.264's 4:2:0 chroma takes pixels in pairs
+            value = getattr(self, name)
+            _require(value >= 16 and value % 2 == 0, c, name, f"must be an even number of pixels >= 16, got {value}")
+        if self.video:
+            _require(Path(self.video).suffix.lower() in VIDEO_SUFFIXES, c, "video",
+                     f"writes {' or '.join(VIDEO_SUFFIXES)} files, got {self.video}")
+            _require(not self.record, c, "video", "renders in place of a viewer, which --record records: pass one "
+                     "of --video and --record")
+            _require(not self.paused, c, "video", "renders every step; --paused has no page to step it from")

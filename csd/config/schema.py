@@ -362,6 +362,10 @@ class TrainConfig:
     )
     keep_checkpoints: int = opt(0, "keep only the newest this many checkpoints (model_<k>.pt) of the run; 0 = all")
     seed: int = opt(0, "seed of torch, the skill sampler and the reset randomisation")
+    video_interval: int = opt(0, "every this many iterations, a clip of the policy in worlds of its own, into "
+                                 "<run>/videos and TensorBoard (needs the viewer extra and EGL); 0 = none")
+    video_length: int = opt(250, "policy steps of each --video-interval clip")
+    video_envs: int = opt(4, "worlds of each --video-interval clip, each with its own skill")
     random_episode_start: bool = opt(
         True, "start the worlds at random points of their first episode, so resets spread over time "
               "(rsl-rl's init_at_random_ep_len); not on a resume that restores the env's episodes"
@@ -378,3 +382,6 @@ class TrainConfig:
         _require(self.save_interval > 0, c, "save_interval", "must be > 0")
         _require(self.max_minutes >= 0, c, "max_minutes", f"must be >= 0, got {self.max_minutes}")
         _require(self.keep_checkpoints >= 0, c, "keep_checkpoints", f"must be >= 0, got {self.keep_checkpoints}")
+        _require(self.video_interval >= 0, c, "video_interval", f"must be >= 0, got {self.video_interval}")
+        for name in ("video_length", "video_envs"):
+            _require(getattr(self, name) > 0, c, name, f"must be > 0, got {getattr(self, name)}")

@@ -1,15 +1,20 @@
 """``csd play``: a few worlds of a trained policy in one of Newton's viewers, in real time, steered from the
-browser page of the viser viewer (:mod:`train.play.panel`) or by the flags that start it.
+browser page of the viser viewer (:mod:`train.play.panel`) or by the flags that start it; or, with ``--video``,
+rendered headless into a video file (:mod:`train.play.video`).
 
 :func:`play` runs until the viewer closes, ``--steps`` are done, or SIGINT/SIGTERM, which stop the server,
-write the recording so far and leave with the shell's 128 + signal, as ``csd train`` does.
+write the recording (or video) so far and leave with the shell's 128 + signal, as ``csd train`` does.
 """
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
-from csd.config.play import PlayConfig
+import numpy as np
+from tqdm import tqdm
+
+from csd.config.play import VIDEO_STEPS, PlayConfig
 from train.play.panel import Panel, SceneLabels, describe_controls, world_skills
 from train.play.session import PLOTS, Controls, Player, Telemetry, open_policy
 from train.play.viewers import (GoalMarkers, Trails, check_viewer, fold_display_options, frame_worlds, make_viewer,
@@ -33,14 +38,20 @@ def describe(player: Player) -> str:
 
 class Session:
     """A :class:`Player` in a started viewer (a viser server answers at :attr:`url`): each base's trail, the goal
-    markers, and in the browser the page's controls, live plots and speed, and the scene's labels."""
+    markers, and in the browser the page's controls, live plots and speed, and the scene's labels; with
+    ``cfg.video``, a headless one whose camera follows the worlds and whose frames :meth:`film` writes.
 
-    def __init__(self, cfg: PlayConfig) -> None:
+    ``player``: the worlds and policy to show (default: ``cfg``'s, :func:`open_policy`)."""
+
+    def __init__(self, cfg: PlayConfig, player: Player | None = None) -> None:
         check_viewer(cfg)
-        run, objective = open_policy(cfg)
-        self.cfg, self.scene = cfg, run.env.scene
-        self.player = Player(run, objective, Controls.of(cfg))
+        if player is None:
+            player = Player(*open_policy(cfg), Controls.of(cfg))
+        run = player.run
+        self.cfg, self.scene, self.player = cfg, run.env.scene, player
         self.viewer = make_viewer(cfg, fps=max(1, round(1.0 / run.dt)))
+        self.caption = [describe(player)]
+        """What the worlds show, in words: the policy, then what they are asked to do (the title of the page)."""
         try:
             self.viewer.set_model(self.scene.model)
             suit_legged_robots(self.viewer)
@@ -49,12 +60,16 @@ class Session:
             self.trails = Trails(self.viewer, offsets, run.dt, self.player.base_positions())
             self.goals = GoalMarkers(self.viewer, offsets)
             frame_worlds(self.viewer, offsets)
-            self.panel = self.labels = None
-            if cfg.viewer == "viser":
+            self.panel = self.labels = self.camera = None
+            if cfg.video:
+                from train.play.video import FollowCamera
+
+                self.camera = FollowCamera(self.viewer, offsets, run.dt, self.player.base_positions())
+            elif cfg.viewer == "viser":
                 fold_display_options(self.viewer)
                 self.panel = Panel(self.viewer.server, self.player, self.player.controls, describe(self.player))
                 self.labels = SceneLabels(self.viewer.server, offsets)
-            if cfg.viewer in ("viser", "gl"):
+            if cfg.viewer in ("viser", "gl") and not cfg.video:
                 self.viewer.set_reset_callback(self.reset)
         except BaseException:
             self.viewer.close()
@@ -63,12 +78,14 @@ class Session:
     @property
     def url(self) -> str | None:
         """The page of a viser viewer."""
-        return self.viewer.url if self.cfg.viewer == "viser" else None
+        return self.viewer.url if self.cfg.viewer == "viser" and not self.cfg.video else None
 
     def reset(self) -> None:
-        """Every world back to its spawn, where its trail starts anew (the viewer's Reset)."""
+        """Every world back to its spawn, where its trail starts anew (the viewer's Reset) and the camera looks."""
         self.player.reset()
         self.trails.restart(self.player.base_positions())
+        if self.camera is not None:
+            self.camera.snap(self.player.base_positions())
 
     def frame(self, stepped: Telemetry | None) -> None:
         """Draw the worlds as they are; ``stepped``: the step just taken, for the trails and plots."""
@@ -80,9 +97,12 @@ class Session:
         self.viewer.log_state(self.scene.state)
         self.trails.draw()
         self.goals.draw(p.goal().cpu().numpy() if p.controls.mode == "goal" else None, base)
+        self.caption = [describe(p), describe_controls(p, p.controls)]
         if self.labels is not None:
-            self.labels.draw(f"{describe(p)} · {describe_controls(p, p.controls)}",
+            self.labels.draw(" · ".join(self.caption),
                              world_skills(p, p.controls) if p.controls.mode == "spread" else None, base)
+        if self.camera is not None:
+            self.camera.follow(base)
         if stepped is not None:
             if self.panel is not None:
                 self.panel.plots.add(p.time, stepped)
@@ -93,10 +113,43 @@ class Session:
                         self.viewer.log_scalar(name, value)
         self.viewer.end_frame()
 
+    def capture(self) -> np.ndarray:
+        """The frame the headless viewer drew last, with :attr:`caption` written into it, (H, W, 3) uint8."""
+        from train.play.video import draw_caption
+
+        return draw_caption(self.viewer.get_frame().numpy(), self.caption)
+
+    def film(self, path: str | Path, steps: int, signals: StopSignals | None = None, keep: bool = False,
+             progress: bool = True) -> list[np.ndarray]:
+        """``steps`` policy steps (fewer if a signal arrives) from where the worlds are, one frame each into the
+        video ``path``, which plays at 1 / dt frames per second: in real time. The frames when ``keep``."""
+        from train.play.video import VideoWriter
+
+        p, kept = self.player, []
+        writer = VideoWriter(path, self.cfg.width, self.cfg.height, 1.0 / p.run.dt)
+        try:
+            with tqdm(total=steps, desc=Path(path).name, unit="step", dynamic_ncols=True, disable=not progress,
+                      leave=False) as bar:
+                for _ in range(steps):
+                    if signals is not None and signals.signum is not None:
+                        break
+                    self.frame(p.step())
+                    frame = self.capture()
+                    writer.write(frame)
+                    if keep:
+                        kept.append(frame)
+                    bar.update()
+        finally:
+            writer.close()
+        return kept
+
     def run(self, signals: StopSignals) -> int:
         """Step and draw until the viewer closes, ``--steps`` are done or a signal arrives; the steps taken."""
-        cfg, p, live = self.cfg, self.player, self.cfg.viewer in ("viser", "gl")
+        cfg, p, live = self.cfg, self.player, self.cfg.viewer in ("viser", "gl") and not self.cfg.video
         self.frame(None)
+        if cfg.video:
+            self.film(cfg.video, cfg.steps or VIDEO_STEPS, signals)
+            return p.steps
         due = since = time.monotonic()
         counted = 0
         while self.viewer.is_running() and signals.signum is None and (cfg.steps == 0 or p.steps < cfg.steps):
@@ -117,7 +170,7 @@ class Session:
     def close(self) -> None:
         """Stop the viewer; a recording is written (an error writing it is raised, not swallowed)."""
         try:
-            if self.cfg.viewer == "viser" and self.cfg.record:
+            if self.cfg.viewer == "viser" and self.cfg.record and not self.cfg.video:
                 self.viewer.save_recording()  # close() would swallow an error writing it
         finally:
             self.viewer.close()
@@ -135,7 +188,7 @@ def play(cfg: PlayConfig) -> None:
     finally:
         signals.restore()
         session.close()
-    if cfg.record:
-        print(f"wrote {cfg.record} ({steps} steps)")
+    if cfg.record or cfg.video:
+        print(f"wrote {cfg.record or cfg.video} ({steps} steps)")
     if signals.signum is not None:
         raise Stopped(signals.signum)

@@ -43,7 +43,12 @@ cloth, and dragging a robot with the mouse."""
 
 def check_viewer(cfg: PlayConfig) -> None:
     """What ``cfg``'s viewer needs that can be checked before any work: its package, a free port, a writable
-    ``--record`` folder; a ValueError names the flag."""
+    ``--record`` folder (or ``--video`` file); a ValueError names the flag."""
+    if cfg.video:
+        from train.play.video import check_video
+
+        check_video(cfg.video, "--video")
+        return
     if cfg.viewer == "viser":
         try:
             import viser
@@ -83,7 +88,12 @@ def is_loopback(host: str) -> bool:
 
 
 def make_viewer(cfg: PlayConfig, fps: int):
-    """The Newton viewer of ``cfg.viewer`` (``fps``: frames per second of a USD file)."""
+    """The Newton viewer of ``cfg.viewer``, or the headless one of ``cfg.video`` (``fps``: frames per second of a
+    USD file)."""
+    if cfg.video:
+        from train.play.video import headless_viewer
+
+        return headless_viewer(cfg.width, cfg.height, "--video")
     if cfg.viewer == "viser":
         from newton.viewer import ViewerViser
 
@@ -124,14 +134,23 @@ def world_offsets(viewer, world_count: int) -> np.ndarray:
     return np.asarray(offsets, dtype=np.float32)[:world_count]
 
 
-def frame_worlds(viewer, offsets: np.ndarray) -> None:
-    """Point the camera from above and behind at the middle of the worlds (``offsets`` (N, 3) [m]), far enough
-    back to see them all."""
+def world_spread(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """The middle (3,) [m] of ``points`` (N, 3) and their extent [m], the longer side of their box in the plane."""
+    extent = float(np.ptp(points[:, :2], axis=0).max()) if len(points) > 1 else 0.0
+    return points.mean(axis=0), extent
+
+
+def aim_camera(viewer, middle: np.ndarray, extent: float) -> None:
+    """Point the camera from above and behind at ``middle`` (3,) [m], far enough back to see ``extent`` [m]."""
     pitch, yaw = np.radians(CAMERA_PITCH_DEG), np.radians(CAMERA_YAW_DEG)
     front = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
-    extent = float(np.ptp(offsets[:, :2], axis=0).max()) if len(offsets) > 1 else 0.0
-    position = offsets.mean(axis=0) - front * (CAMERA_DISTANCE + extent)
+    position = middle - front * (CAMERA_DISTANCE + extent)
     viewer.set_camera(wp.vec3(*position.astype(np.float32)), CAMERA_PITCH_DEG, CAMERA_YAW_DEG)
+
+
+def frame_worlds(viewer, offsets: np.ndarray) -> None:
+    """Point the camera at the middle of the worlds (``offsets`` (N, 3) [m]), far enough back to see them all."""
+    aim_camera(viewer, *world_spread(offsets))
 
 
 def _vec3s(viewer, points: np.ndarray) -> wp.array:
