@@ -3,7 +3,8 @@
 It holds ``config.json`` (the resolved :class:`csd.config.TrainConfig`, loadable with ``csd.config.load``),
 ``git.json`` (:func:`git_revision` of the run's start), ``networks.txt`` (rsl-rl's description of the
 networks), TensorBoard event files of the scalars named below, checkpoints ``model_<k>.pt`` after k completed
-iterations and, once resumed, ``resumes.json`` (one record per resumed chunk, with its own revision).
+iterations, once resumed, ``resumes.json`` (one record per resumed chunk, with its own revision) and, with
+``--video-interval``, the clips ``videos/iteration_<k>.mp4`` after k completed iterations.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ ITERATION_TAG = "Perf/steps_per_s"
 """A TensorBoard scalar that every iteration logs."""
 TIME_TAGS = ("Perf/collection_time", "Perf/learning_time")
 """[s] The TensorBoard scalars of each iteration's collection and learning time."""
+VIDEO_TAG = "Video/skills"
+"""The TensorBoard video (an animated image) of each ``--video-interval`` clip."""
 UNKNOWN_REVISION = {"revision": "unknown", "dirty": None}
 """What :func:`git_revision` says outside a git checkout."""
 _REPO = Path(__file__).resolve().parents[1]
@@ -44,6 +47,11 @@ CURVE_TAGS = (log_tag(DISTANCE_MEAN), log_tag(DISTANCE_MAX))
 def checkpoint(run_dir: Path, iteration: int) -> Path:
     """The checkpoint after ``iteration`` completed iterations."""
     return run_dir / f"model_{iteration}.pt"
+
+
+def clip(run_dir: Path, iteration: int) -> Path:
+    """The ``--video-interval`` clip after ``iteration`` completed iterations."""
+    return run_dir / "videos" / f"iteration_{iteration}.mp4"
 
 
 def checkpoints(run_dir: Path) -> list[Path]:

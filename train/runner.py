@@ -156,6 +156,10 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
     runner = build_run(cfg, device, run_dir, env, kind, settings, seed)
     if verbose and rank == 0:
         print(runner.networks, end="")
+    if cfg.video_interval and runner.run_dir is not None:
+        from train.play.clips import TrainingClips  # only now: GL and the encoders load only for clips
+
+        runner.clips = TrainingClips(runner, cfg, run_dir)
     try:
         if resume is not None:
             runner.load(resume, loaded=loaded)
@@ -180,6 +184,8 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
         elif rank == 0:
             print(f"nothing to do: the checkpoint already has {runner.current_learning_iteration} of {cfg.iterations} iterations")
     finally:
+        if runner.clips is not None:
+            runner.clips.close()
         if runner.owns_process_group:
             torch.distributed.destroy_process_group()
     return run_dir

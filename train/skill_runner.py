@@ -98,6 +98,9 @@ class SkillRunner(OnPolicyRunner):
     clock = staticmethod(time.monotonic)  # the wall clock max_minutes is measured by
     networks: str = ""
     """rsl-rl's description of the networks, where :func:`build_run` kept it."""
+    clips = None
+    """What films the policy after an iteration (``after(iteration, writer)``; :class:`train.play.clips.TrainingClips`
+    with ``--video-interval``), between iterations, outside their timing."""
 
     def __init__(
         self, env: SkillEnv, cfg: TrainConfig, run_dir: Path | None, device: str, skill_sampler: SkillSampler | None = None
@@ -225,6 +228,8 @@ class SkillRunner(OnPolicyRunner):
                 bar.update(1)
                 if self.run_dir is not None and self.current_learning_iteration % save_interval == 0:
                     self._checkpoint()
+                if self.clips is not None:
+                    self.clips.after(self.current_learning_iteration, writer)
                 if stop.signum is not None:
                     raise Stopped(stop.signum)
                 if self._out_of_time(deadline):

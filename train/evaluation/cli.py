@@ -57,7 +57,13 @@ def _command(func: Callable[[argparse.Namespace], None]) -> Callable[[argparse.N
 
     @functools.wraps(func)
     def run(args: argparse.Namespace) -> None:
-        record = getattr(args, "record", None)
+        record, video = getattr(args, "record", None), getattr(args, "video", None)
+        if record and video:
+            raise ValueError(f"--record {record} and --video {video}: a rollout records into one file; pass one")
+        if video:
+            from train.play.video import check_video
+
+            check_video(video, "--video")
         if record:
             if Path(record).suffix not in RECORD_SUFFIXES:
                 raise ValueError(f"--record {record}: a USD file name ends in {', '.join(RECORD_SUFFIXES)}")
@@ -116,7 +122,13 @@ def _goal(args: argparse.Namespace) -> None:
         steps_per_goal = max(1, args.steps // per_world)
     out = _out(args)
     run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world, loaded)
-    with recording(args.record, run) as rec:
+    caption = None
+    if args.video:
+        from train.play.session import describe_policy
+
+        caption = [describe_policy(run), f"goal tracking: each world walks to its goal, {per_world} in turn"
+                   if per_world > 1 else "goal tracking: each world walks to its goal"]
+    with recording(args.record or args.video, run, caption) as rec:
         tracking = _options(gl.GoalTracking, args, goal_time=steps_per_goal * run.dt)
         r = gl.evaluate_goal(run, out, goals(run.env.heading_field is not None), tracking, rec)
     s = r["summary"]
@@ -207,6 +219,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = ev_sub.add_parser("goal", help="zero-shot goal tracking with z_des = φ(s_des) − φ(s_t)")
     common(p, shipped=True)
     record(p)
+    p.add_argument("--video", default=None, metavar="FILE.mp4",
+                   help="render the first batch of worlds headless into FILE.mp4 or FILE.gif, as csd play --video does, "
+                        "each world's goal drawn")
     p.add_argument("--goals", default=None, help="CSV file with header x,y or x,y,yaw (default: a ring of goals)")
     p.add_argument("--sequence", action="store_true", help="the file's goals are one sequence for one world")
     p.add_argument("--random-goals", type=int, default=0, help="this many worlds with random goals instead")

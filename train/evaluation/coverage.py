@@ -12,7 +12,7 @@ import torch
 from csd import metrics
 from csd.env.skills import SkillPrior
 from train.evaluation.loading import LoadedRun
-from train.evaluation.rollouts import UsdRecorder, base_xy, latents, rollout_skills, write_json
+from train.evaluation.rollouts import Recorder, base_xy, latents, rollout_skills, write_json
 
 DIRECTIONS, MAGNITUDES = 16, 5
 """The appendix pattern: skill directions × magnitudes."""
@@ -47,7 +47,7 @@ def pattern_skills(prior: SkillPrior, directions: int, magnitudes: int) -> torch
 
 
 def evaluate_coverage(run: LoadedRun, out: Path, directions: int = DIRECTIONS, magnitudes: int = MAGNITUDES,
-                      steps: int | None = None, cell: float = CELL, recorder: UsdRecorder | None = None) -> dict:
+                      steps: int | None = None, cell: float = CELL, recorder: Recorder | None = None) -> dict:
     """XY coverage of the circle pattern (discrete skills: each skill in turn) → ``coverage.json``,
     ``coverage_xy.png`` and, for continuous skills, ``coverage_skills.png``, for a latent space
     ``coverage_latent.png``. The returned result also holds the XY paths (``xy``, ``valid``) that

@@ -16,8 +16,8 @@ from csd import metrics
 from csd.checks import existing_file
 from csd.goal import GoalController
 from train.evaluation.loading import LoadedRun, require_latent_space
-from train.evaluation.rollouts import (Rollout, SkillFn, UsdRecorder, base_velocity, base_xy, base_yaw, padded,
-                                       progress, rollout, write_json)
+from train.evaluation.rollouts import (Recorder, Rollout, SkillFn, VideoRecorder, base_velocity, base_xy, base_yaw,
+                                       padded, progress, rollout, write_json)
 
 RING, RING_DISTANCE = 8, 2.0
 """The default goals: this many on a circle of this radius [m] around the spawn."""
@@ -187,7 +187,7 @@ def goal_skill_fn(controller: GoalController, goals: torch.Tensor, steps_per_goa
 
 
 def _track(run: LoadedRun, goals: np.ndarray, controller: GoalController, steps_per_goal: int, switch: str,
-           open_loop: bool, reach_radius: float, recorder: UsdRecorder | None) -> tuple[Rollout, np.ndarray]:
+           open_loop: bool, reach_radius: float, recorder: Recorder | None) -> tuple[Rollout, np.ndarray]:
     """The rollouts of every world's goals, in batches of the env's worlds, and the (W, T + 1) active goal index."""
     N, steps = run.env.num_envs, steps_per_goal * goals.shape[1]
     parts, indices = [], []
@@ -198,6 +198,9 @@ def _track(run: LoadedRun, goals: np.ndarray, controller: GoalController, steps_
             g = torch.from_numpy(padded(chunk, N)).to(run.device)
             fn, index_log = goal_skill_fn(controller, g, steps_per_goal, switch, open_loop, reach_radius,
                                           run.position_columns)
+            if isinstance(recorder, VideoRecorder) and start == 0:
+                rows = torch.arange(N, device=g.device)
+                recorder.goals = lambda g=g, log=index_log: g[rows, log[-1] if log else 0].cpu().numpy()
             parts.append(rollout(run, steps, fn, recorder if start == 0 else None, bar).select(len(chunk)))
             log = torch.stack(index_log, 1).cpu().numpy()[: len(chunk)]
             indices.append(np.concatenate((log, log[:, -1:]), axis=1))  # s_T keeps the last step's goal
@@ -205,7 +208,7 @@ def _track(run: LoadedRun, goals: np.ndarray, controller: GoalController, steps_
 
 
 def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTracking = GoalTracking(),
-                  recorder: UsdRecorder | None = None) -> dict:
+                  recorder: Recorder | None = None) -> dict:
     """Zero-shot goal tracking of goal sets (W, K, c) → ``goal.json``, ``goal_trajectories.png``, ``goal_profiles.png``.
 
     Every goal is given ``tracking.goal_time``; the rollout lasts K of them. Success of a goal:

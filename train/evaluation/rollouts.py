@@ -47,10 +47,72 @@ class UsdRecorder:
         self.viewer.close()
 
 
+class VideoRecorder:
+    """The rollout rendered headless into a video (``csd play --video``'s: :mod:`train.play.video`), one frame per
+    policy step at 1 / dt fps, the camera following the worlds, ``caption`` written into every frame and, while
+    :attr:`goals` is set, each world's goal drawn as ``csd play`` draws it."""
+
+    def __init__(self, path: str | Path, run: LoadedRun, caption: list[str]) -> None:
+        from csd.config import PlayConfig
+        from train.play.video import FollowCamera, VideoWriter, headless_viewer
+        from train.play.viewers import GoalMarkers, show_worlds
+
+        if run.env.scene is None:
+            raise ValueError(f"--video {path}: a video shows the Newton scene (the ANYmal env); "
+                             f"{run.path} is a {run.env.kind} run")
+        look = PlayConfig()  # csd play's spacing and frame size
+        self.run, self.caption, self.path = run, caption, Path(path)
+        self.goals: Callable[[], np.ndarray] | None = None
+        """Each world's goal now, (N, 2 | 3): x, y [m] (and yaw [rad]); ``None`` draws none."""
+        self.viewer = headless_viewer(look.width, look.height, "--video")
+        try:
+            offsets = show_worlds(self.viewer, run.env.scene, look.spacing)
+            self.markers = GoalMarkers(self.viewer, offsets)
+            self.camera = FollowCamera(self.viewer, offsets, run.dt, self._base())
+            self.writer = VideoWriter(self.path, look.width, look.height, 1.0 / run.dt)
+        except BaseException:
+            self.viewer.close()
+            raise
+
+    def _base(self) -> np.ndarray:
+        p0 = self.run.position_columns[0]
+        return self.run.env.get_observations()["state"][:, p0:p0 + 3].cpu().numpy()
+
+    def frame(self, time: float) -> None:
+        from train.play.video import draw_caption
+
+        base, goal = self._base(), None if self.goals is None else self.goals()
+        self.viewer.begin_frame(time)
+        self.viewer.log_state(self.run.env.scene.state)
+        self.markers.draw(goal, base)
+        self.camera.follow(base, goal)
+        self.viewer.end_frame()
+        self.writer.write(draw_caption(self.viewer.get_frame().numpy(), self.caption))
+
+    def close(self) -> None:
+        try:
+            self.writer.close()
+        finally:
+            self.viewer.close()
+
+
+Recorder = UsdRecorder | VideoRecorder
+"""What records a rollout, one frame per policy step (``frame(time)``, ``close()``)."""
+
+
 @contextlib.contextmanager
-def recording(path: str | None, run: LoadedRun) -> Iterator[UsdRecorder | None]:
-    """A :class:`UsdRecorder` to ``path`` for the block (none without a path), closed and announced after it."""
-    recorder = UsdRecorder(path, run) if path else None
+def recording(path: str | None, run: LoadedRun, caption: list[str] | None = None
+              ) -> Iterator[Recorder | None]:
+    """A recorder to ``path`` for the block (none without a path), closed and announced after it: a
+    :class:`VideoRecorder` with ``caption`` for a video file, else a :class:`UsdRecorder`."""
+    from csd.config.play import VIDEO_SUFFIXES
+
+    if not path:
+        recorder = None
+    elif Path(path).suffix.lower() in VIDEO_SUFFIXES:
+        recorder = VideoRecorder(path, run, caption or [])
+    else:
+        recorder = UsdRecorder(path, run)
     try:
         yield recorder
     finally:
@@ -92,7 +154,7 @@ def progress(desc: str, batches: int, steps: int, worlds: int) -> tqdm:
                 unit="step", dynamic_ncols=True)
 
 
-def rollout(run: LoadedRun, steps: int, skill_fn: SkillFn, recorder: UsdRecorder | None = None,
+def rollout(run: LoadedRun, steps: int, skill_fn: SkillFn, recorder: Recorder | None = None,
             bar: tqdm | None = None) -> Rollout:
     """One episode of ``steps`` policy steps in every world from a fresh reset; ``skill_fn`` sets the skills;
     ``bar`` advances by one per step."""
@@ -135,7 +197,7 @@ def padded(rows: np.ndarray | torch.Tensor, count: int) -> np.ndarray | torch.Te
     return torch.cat((rows, fill)) if isinstance(rows, torch.Tensor) else np.concatenate((rows, fill))
 
 
-def rollout_skills(run: LoadedRun, skills: torch.Tensor, steps: int, recorder: UsdRecorder | None = None,
+def rollout_skills(run: LoadedRun, skills: torch.Tensor, steps: int, recorder: Recorder | None = None,
                    desc: str = "rollouts") -> Rollout:
     """Episodes with fixed skills (M, d), in batches of the env's worlds (the last batch is padded), under a
     progress bar named ``desc``."""

@@ -9,7 +9,7 @@ import torch
 
 from csd import metrics
 from train.evaluation.loading import CPU_MAX_WORLDS, LoadedRun
-from train.evaluation.rollouts import UsdRecorder, base_velocity, rollout_skills, write_json
+from train.evaluation.rollouts import Recorder, base_velocity, rollout_skills, write_json
 
 TRAJECTORIES = {"cuda": 1000, "cpu": CPU_MAX_WORLDS}
 """Default ``--trajectories`` of ``speed`` and ``compare`` by device type (on the CPU: one batch of worlds)."""
@@ -20,7 +20,7 @@ BINS = 15
 
 def evaluate_speed(run: LoadedRun, out: Path, trajectories: int = TRAJECTORIES["cuda"], steps: int | None = None,
                    bins: int = BINS, max_speed: float = MAX_SPEED, seed: int = 0,
-                   recorder: UsdRecorder | None = None) -> dict:
+                   recorder: Recorder | None = None) -> dict:
     """Episode-mean base speed of ``trajectories`` episodes with skills drawn from the run's prior → ``speed.json``,
     ``speed.png``."""
     from tools import plots

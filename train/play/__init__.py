@@ -16,9 +16,9 @@ from tqdm import tqdm
 
 from csd.config.play import VIDEO_STEPS, PlayConfig
 from train.play.panel import Panel, SceneLabels, describe_controls, world_skills
-from train.play.session import PLOTS, Controls, Player, Telemetry, open_policy
+from train.play.session import PLOTS, Controls, Player, Telemetry, describe_policy, open_policy
 from train.play.viewers import (GoalMarkers, Trails, check_viewer, fold_display_options, frame_worlds, make_viewer,
-                                suit_legged_robots, world_offsets)
+                                show_worlds)
 from train.signals import StopSignals, Stopped
 
 __all__ = ["Controls", "Panel", "Player", "Session", "Telemetry", "play"]
@@ -27,13 +27,6 @@ PAUSED_POLL = 0.02
 """[s] how often a paused viewer looks for the page's input."""
 SPEED_EVERY = 1.0
 """[s] of wall time over which the page's speed is measured."""
-
-
-def describe(player: Player) -> str:
-    """The policy: its method, skills and checkpoint."""
-    run, c = player.run, player.run.config
-    what = f"{c.objective.method} {player.prior.width}-{'skill' if player.prior.discrete else 'D'}"
-    return f"{what}, {'untrained' if run.path is None else f'{run.path.name}, iteration {run.iteration}'}"
 
 
 class Session:
@@ -50,13 +43,10 @@ class Session:
         run = player.run
         self.cfg, self.scene, self.player = cfg, run.env.scene, player
         self.viewer = make_viewer(cfg, fps=max(1, round(1.0 / run.dt)))
-        self.caption = [describe(player)]
+        self.caption = [describe_policy(player.run)]
         """What the worlds show, in words: the policy, then what they are asked to do (the title of the page)."""
         try:
-            self.viewer.set_model(self.scene.model)
-            suit_legged_robots(self.viewer)
-            self.viewer.set_world_offsets((cfg.spacing, cfg.spacing, 0.0))
-            offsets = world_offsets(self.viewer, run.env.num_envs)
+            offsets = show_worlds(self.viewer, self.scene, cfg.spacing)
             self.trails = Trails(self.viewer, offsets, run.dt, self.player.base_positions())
             self.goals = GoalMarkers(self.viewer, offsets)
             frame_worlds(self.viewer, offsets)
@@ -67,7 +57,7 @@ class Session:
                 self.camera = FollowCamera(self.viewer, offsets, run.dt, self.player.base_positions())
             elif cfg.viewer == "viser":
                 fold_display_options(self.viewer)
-                self.panel = Panel(self.viewer.server, self.player, self.player.controls, describe(self.player))
+                self.panel = Panel(self.viewer.server, self.player, self.player.controls, describe_policy(self.player.run))
                 self.labels = SceneLabels(self.viewer.server, offsets)
             if cfg.viewer in ("viser", "gl") and not cfg.video:
                 self.viewer.set_reset_callback(self.reset)
@@ -96,13 +86,14 @@ class Session:
             self.trails.step(base, stepped.restarted)
         self.viewer.log_state(self.scene.state)
         self.trails.draw()
-        self.goals.draw(p.goal().cpu().numpy() if p.controls.mode == "goal" else None, base)
-        self.caption = [describe(p), describe_controls(p, p.controls)]
+        goal = p.goal().cpu().numpy() if p.controls.mode == "goal" else None
+        self.goals.draw(goal, base)
+        self.caption = [describe_policy(p.run), describe_controls(p, p.controls)]
         if self.labels is not None:
             self.labels.draw(" · ".join(self.caption),
                              world_skills(p, p.controls) if p.controls.mode == "spread" else None, base)
         if self.camera is not None:
-            self.camera.follow(base)
+            self.camera.follow(base, goal)
         if stepped is not None:
             if self.panel is not None:
                 self.panel.plots.add(p.time, stepped)

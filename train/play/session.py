@@ -77,6 +77,13 @@ def open_policy(cfg: PlayConfig) -> tuple[LoadedRun, Objective]:
     return run, make_objective(trained.objective, trained.env.episode_length)
 
 
+def describe_policy(run: LoadedRun) -> str:
+    """The policy in words: its method, skills and checkpoint (a run in training: its directory)."""
+    prior = run.prior
+    what = f"{run.config.objective.method} {prior.width}-{'skill' if prior.discrete else 'D'}"
+    return f"{what}, {'untrained' if run.path is None else f'{run.path.name}, iteration {run.iteration}'}"
+
+
 class Player:
     """Steps a loaded run's worlds with the skills that :attr:`controls` asks for, recomputed every step.
 

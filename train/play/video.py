@@ -85,14 +85,16 @@ class FollowCamera:
         self.middle, self.extent = world_spread(self._points(base))
         aim_camera(self.viewer, self.middle, self.extent)
 
-    def _points(self, base: np.ndarray) -> np.ndarray:
-        points = self.offsets.copy()
-        points[:, :2] += base[:, :2]  # on the ground: the bases' bobbing would shake the view
-        return points
+    def _points(self, base: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+        """Where the view must reach: each base, on the ground (its bobbing would shake the view), and goal."""
+        points = [self.offsets.copy() for _ in range(1 if goal is None else 2)]
+        for p, xy in zip(points, (base, goal)):
+            p[:, :2] += xy[:, :2]
+        return np.concatenate(points)
 
-    def follow(self, base: np.ndarray) -> None:
-        """Turn towards the bases (N, 3) [m], each in its world."""
-        middle, extent = world_spread(self._points(base))
+    def follow(self, base: np.ndarray, goal: np.ndarray | None = None) -> None:
+        """Turn towards the bases (N, 3) [m] (and the goals (N, 2 | 3), x, y [m] first), each in its world."""
+        middle, extent = world_spread(self._points(base, goal))
         self.middle = self.middle + self._ease * (middle - self.middle)
         self.extent += self._ease * (extent - self.extent)
         aim_camera(self.viewer, self.middle, self.extent)

@@ -128,6 +128,15 @@ def suit_legged_robots(viewer) -> None:
         setattr(viewer, option, False)
 
 
+def show_worlds(viewer, scene, spacing: float) -> np.ndarray:
+    """Give ``viewer`` the Newton ``scene``'s model, its worlds ``spacing`` [m] apart, with the display options of
+    :func:`suit_legged_robots`; where it draws each world's origin, float (N, 3) [m]."""
+    viewer.set_model(scene.model)
+    suit_legged_robots(viewer)
+    viewer.set_world_offsets((spacing, spacing, 0.0))
+    return world_offsets(viewer, scene.world_count)
+
+
 def world_offsets(viewer, world_count: int) -> np.ndarray:
     """Where the viewer draws each world's origin, float (N, 3) [m]."""
     offsets = viewer.world_offsets.numpy() if viewer.world_offsets is not None else np.zeros((world_count, 3))
