@@ -136,18 +136,20 @@ def draw_caption(frame: np.ndarray, lines: list[str]) -> np.ndarray:
 class VideoWriter:
     """Frames (H, W, 3) uint8 of ``width`` × ``height`` px at ``fps`` into ``path``, by ffmpeg as they come:
     H.264 (yuv420p, which every player plays) in an mp4, or a GIF with a palette of its own (:data:`GIF_FILTER`),
-    looping."""
+    looping. The frames go to a hidden file beside ``path`` that replaces it when closed, so a file of that name
+    stays whole until then."""
 
     def __init__(self, path: str | Path, width: int, height: int, fps: float) -> None:
         import imageio_ffmpeg
 
         self.path, self.frames = Path(path), 0
+        self._partial = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")
         if self.path.suffix.lower() == ".gif":
             options = {"codec": "gif", "pix_fmt_out": "pal8", "quality": None,
                        "output_params": ["-vf", GIF_FILTER, "-loop", "0"]}
         else:
             options = {"codec": "libx264", "pix_fmt_out": "yuv420p", "output_params": ["-movflags", "+faststart"]}
-        self._encoder = imageio_ffmpeg.write_frames(str(self.path), (width, height), fps=fps, macro_block_size=1,
+        self._encoder = imageio_ffmpeg.write_frames(str(self._partial), (width, height), fps=fps, macro_block_size=1,
                                                     ffmpeg_log_level="error", **options)
         self._encoder.send(None)
 
@@ -156,5 +158,6 @@ class VideoWriter:
         self.frames += 1
 
     def close(self) -> None:
-        """Finish the file (ffmpeg writes a GIF's palette and an mp4's index only now)."""
+        """Finish the file (ffmpeg writes a GIF's palette and an mp4's index only now) with the frames so far."""
         self._encoder.close()
+        os.replace(self._partial, self.path)
