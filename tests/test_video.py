@@ -156,8 +156,7 @@ class _Camera:
 
 
 def test_the_camera_follows_the_worlds_smoothly_and_keeps_them_all_in_view():
-    from train.play.video import FOLLOW_SECONDS, FollowCamera
-    from train.play.viewers import CAMERA_DISTANCE
+    from train.play.viewers import CAMERA_DISTANCE, FOLLOW_SECONDS, FollowCamera
 
     rng = np.random.default_rng(0)
     offsets = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, 0.0], [0.0, 4.0, 0.0], [4.0, 4.0, 0.0]], dtype=np.float32)
@@ -276,7 +275,9 @@ def test_the_readme_shows_a_gif_under_2_mb_that_its_command_makes(tmp_path):
     made = tmp_path / "made.gif"
     argv[argv.index("--video") + 1] = str(made)
     assert main(argv) == 0
-    ours, theirs = _decode(shipped)[0], _decode(made)[0]
+    ours, theirs = _decode(shipped)[0].astype(float), _decode(made)[0]
     assert ours.shape == theirs.shape
-    # The same policy and worlds rendered again: the same pictures, up to the GIF's palette and the GL driver.
-    assert np.abs(ours.astype(float) - theirs).mean() < 8.0
+    # The same policy, worlds and words rendered again: the same pictures, up to another GL driver's rasterising.
+    difference = np.abs(ours - theirs)
+    band = ours.shape[1] // 6  # the caption's rows, where other words would differ most
+    assert difference.mean(axis=(1, 2, 3)).max() < 2.0 and difference[:, :band].mean(axis=(1, 2, 3)).max() < 2.0

@@ -54,8 +54,8 @@ class VideoRecorder:
 
     def __init__(self, path: str | Path, run: LoadedRun, caption: list[str]) -> None:
         from csd.config import PlayConfig
-        from train.play.video import FollowCamera, VideoWriter, headless_viewer
-        from train.play.viewers import GoalMarkers, show_worlds
+        from train.play.video import VideoWriter, headless_viewer
+        from train.play.viewers import FollowCamera, GoalMarkers, show_worlds
 
         if run.env.scene is None:
             raise ValueError(f"--video {path}: a video shows the Newton scene (the ANYmal env); "

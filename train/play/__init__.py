@@ -17,8 +17,8 @@ from tqdm import tqdm
 from csd.config.play import VIDEO_STEPS, PlayConfig
 from train.play.panel import Panel, SceneLabels, describe_controls, world_skills
 from train.play.session import PLOTS, Controls, Player, Telemetry, describe_policy, open_policy
-from train.play.viewers import (GoalMarkers, Trails, check_viewer, fold_display_options, frame_worlds, make_viewer,
-                                show_worlds)
+from train.play.viewers import (FollowCamera, GoalMarkers, Trails, check_viewer, fold_display_options, frame_worlds,
+                                make_viewer, show_worlds)
 from train.signals import StopSignals, Stopped
 
 __all__ = ["Controls", "Panel", "Player", "Session", "Telemetry", "play"]
@@ -52,8 +52,6 @@ class Session:
             frame_worlds(self.viewer, offsets)
             self.panel = self.labels = self.camera = None
             if cfg.video:
-                from train.play.video import FollowCamera
-
                 self.camera = FollowCamera(self.viewer, offsets, run.dt, self.player.base_positions())
             elif cfg.viewer == "viser":
                 fold_display_options(self.viewer)

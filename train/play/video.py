@@ -1,6 +1,6 @@
 """Videos of the worlds: Newton's GL viewer rendering without a window (OpenGL through EGL, on the CPU device
-too), a camera that follows the worlds, a caption drawn into every frame, and ffmpeg (imageio-ffmpeg's own
-binary) encoding the frames as H.264 in an mp4 or as an animated GIF.
+too), a caption drawn into every frame, and ffmpeg (imageio-ffmpeg's own binary) encoding the frames as H.264 in
+an mp4 or as an animated GIF. The camera that follows the worlds is :class:`train.play.viewers.FollowCamera`.
 
 Nothing here is imported unless a video is asked for: pyglet and the GL libraries load only then.
 """
@@ -8,7 +8,7 @@ Nothing here is imported unless a video is asked for: pyglet and the GL librarie
 from __future__ import annotations
 
 import functools
-import math
+import importlib
 import os
 from pathlib import Path
 
@@ -16,14 +16,11 @@ import numpy as np
 
 from csd.checks import writable_folder
 from csd.config.play import VIDEO_SUFFIXES
-from train.play.viewers import aim_camera, world_spread
 
 VIDEO_INSTALL = "pip install pyglet imageio-ffmpeg (in a csd checkout: pip install -e '.[viewer]')"
 """What installs the packages that render and encode a video."""
 EGL_INSTALL = "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri"
 """What installs Mesa's EGL on Debian, which renders without a display."""
-FOLLOW_SECONDS = 0.5
-"""[s] time constant over which the camera catches up with the worlds, so a step's sway does not shake it."""
 CAPTION_HEIGHT = 0.045
 """Caption font size as a fraction of the frame height."""
 CAPTION_MIN_PX = 7
@@ -45,7 +42,7 @@ def check_video(path: str | Path, what: str) -> Path:
     writable_folder(path.resolve().parent, what, create=False)
     for package in ("pyglet", "imageio_ffmpeg"):
         try:
-            __import__(package)
+            importlib.import_module(package)
         except ImportError as e:
             raise ValueError(f"{what} needs the {package} package: {VIDEO_INSTALL}") from e
     return path
@@ -68,36 +65,6 @@ def headless_viewer(width: int, height: int, what: str):
         why = " ".join(f"{type(e).__name__}: {e}".split())
         raise ValueError(f"{what} renders through OpenGL's EGL, which this machine lacks ({why}); on Debian: "
                          f"{EGL_INSTALL}") from e
-
-
-class FollowCamera:
-    """The camera of :func:`train.play.viewers.frame_worlds` aimed at where the robots are, so that it frames
-    every world as they walk: the worlds drawn at ``offsets`` (N, 3) [m], one policy step of ``dt`` [s] between
-    two calls of :meth:`follow`, eased over :data:`FOLLOW_SECONDS`."""
-
-    def __init__(self, viewer, offsets: np.ndarray, dt: float, base: np.ndarray) -> None:
-        self.viewer, self.offsets = viewer, offsets
-        self._ease = 1.0 - math.exp(-dt / FOLLOW_SECONDS)
-        self.snap(base)
-
-    def snap(self, base: np.ndarray) -> None:
-        """Look at the bases (N, 3) [m] at once (a fresh start)."""
-        self.middle, self.extent = world_spread(self._points(base))
-        aim_camera(self.viewer, self.middle, self.extent)
-
-    def _points(self, base: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
-        """Where the view must reach: each base, on the ground (its bobbing would shake the view), and goal."""
-        points = [self.offsets.copy() for _ in range(1 if goal is None else 2)]
-        for p, xy in zip(points, (base, goal)):
-            p[:, :2] += xy[:, :2]
-        return np.concatenate(points)
-
-    def follow(self, base: np.ndarray, goal: np.ndarray | None = None) -> None:
-        """Turn towards the bases (N, 3) [m] (and the goals (N, 2 | 3), x, y [m] first), each in its world."""
-        middle, extent = world_spread(self._points(base, goal))
-        self.middle = self.middle + self._ease * (middle - self.middle)
-        self.extent += self._ease * (extent - self.extent)
-        aim_camera(self.viewer, self.middle, self.extent)
 
 
 @functools.lru_cache(maxsize=16)

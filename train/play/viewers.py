@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import math
 import io
 import ipaddress
 import socket
@@ -24,6 +25,8 @@ VISER_INSTALL = "pip install 'viser>=1.1.1' (in a csd checkout: pip install -e '
 GOAL_COLOR = (0.95, 0.55, 0.1)
 CAMERA_PITCH_DEG, CAMERA_YAW_DEG, CAMERA_DISTANCE = -25.0, 45.0, 6.0
 """The camera's view of the worlds: pitch and yaw [deg], distance [m] beyond their extent."""
+FOLLOW_SECONDS = 0.5
+"""[s] time constant over which a following camera catches up with the worlds, so a step's sway does not shake it."""
 ARROW = 0.5
 """[m] length of the goal yaw's arrow."""
 GROUND_LIFT = 0.02
@@ -160,6 +163,36 @@ def aim_camera(viewer, middle: np.ndarray, extent: float) -> None:
 def frame_worlds(viewer, offsets: np.ndarray) -> None:
     """Point the camera at the middle of the worlds (``offsets`` (N, 3) [m]), far enough back to see them all."""
     aim_camera(viewer, *world_spread(offsets))
+
+
+class FollowCamera:
+    """The camera of :func:`frame_worlds` aimed at where the robots are, so that it frames
+    every world as they walk: the worlds drawn at ``offsets`` (N, 3) [m], one policy step of ``dt`` [s] between
+    two calls of :meth:`follow`, eased over :data:`FOLLOW_SECONDS`."""
+
+    def __init__(self, viewer, offsets: np.ndarray, dt: float, base: np.ndarray) -> None:
+        self.viewer, self.offsets = viewer, offsets
+        self._ease = 1.0 - math.exp(-dt / FOLLOW_SECONDS)
+        self.snap(base)
+
+    def snap(self, base: np.ndarray) -> None:
+        """Look at the bases (N, 3) [m] at once (a fresh start)."""
+        self.middle, self.extent = world_spread(self._points(base))
+        aim_camera(self.viewer, self.middle, self.extent)
+
+    def _points(self, base: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+        """Where the view must reach: each base, on the ground (its bobbing would shake the view), and goal."""
+        points = [self.offsets.copy() for _ in range(1 if goal is None else 2)]
+        for p, xy in zip(points, (base, goal)):
+            p[:, :2] += xy[:, :2]
+        return np.concatenate(points)
+
+    def follow(self, base: np.ndarray, goal: np.ndarray | None = None) -> None:
+        """Turn towards the bases (N, 3) [m] (and the goals (N, 2 | 3), x, y [m] first), each in its world."""
+        middle, extent = world_spread(self._points(base, goal))
+        self.middle = self.middle + self._ease * (middle - self.middle)
+        self.extent += self._ease * (extent - self.extent)
+        aim_camera(self.viewer, self.middle, self.extent)
 
 
 def _vec3s(viewer, points: np.ndarray) -> wp.array:
