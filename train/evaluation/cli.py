@@ -220,8 +220,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     common(p, shipped=True)
     record(p)
     p.add_argument("--video", default=None, metavar="FILE.mp4",
-                   help="render the first batch of worlds headless into FILE.mp4 or FILE.gif, as csd play --video does, "
-                        "each world's goal drawn")
+                   help="render the first batch of worlds headless into FILE.mp4 or FILE.gif, as csd play --video "
+                        "does, each world's goal drawn")
     p.add_argument("--goals", default=None, help="CSV file with header x,y or x,y,yaw (default: a ring of goals)")
     p.add_argument("--sequence", action="store_true", help="the file's goals are one sequence for one world")
     p.add_argument("--random-goals", type=int, default=0, help="this many worlds with random goals instead")

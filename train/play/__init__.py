@@ -42,8 +42,10 @@ class Session:
             player = Player(*open_policy(cfg), Controls.of(cfg))
         run = player.run
         self.cfg, self.scene, self.player = cfg, run.env.scene, player
+        self.kind = "video" if cfg.video else cfg.viewer
+        """The viewer: ``cfg.viewer``'s, or ``video``: the headless one of ``--video``."""
         self.viewer = make_viewer(cfg, fps=max(1, round(1.0 / run.dt)))
-        self.caption = [describe_policy(player.run)]
+        self.caption = [describe_policy(run)]
         """What the worlds show, in words: the policy, then what they are asked to do (the title of the page)."""
         try:
             offsets = show_worlds(self.viewer, self.scene, cfg.spacing)
@@ -51,13 +53,13 @@ class Session:
             self.goals = GoalMarkers(self.viewer, offsets)
             frame_worlds(self.viewer, offsets)
             self.panel = self.labels = self.camera = None
-            if cfg.video:
+            if self.kind == "video":
                 self.camera = FollowCamera(self.viewer, offsets, run.dt, self.player.base_positions())
-            elif cfg.viewer == "viser":
+            elif self.kind == "viser":
                 fold_display_options(self.viewer)
-                self.panel = Panel(self.viewer.server, self.player, self.player.controls, describe_policy(self.player.run))
+                self.panel = Panel(self.viewer.server, player, player.controls, describe_policy(run))
                 self.labels = SceneLabels(self.viewer.server, offsets)
-            if cfg.viewer in ("viser", "gl") and not cfg.video:
+            if self.kind in ("viser", "gl"):
                 self.viewer.set_reset_callback(self.reset)
         except BaseException:
             self.viewer.close()
@@ -66,7 +68,7 @@ class Session:
     @property
     def url(self) -> str | None:
         """The page of a viser viewer."""
-        return self.viewer.url if self.cfg.viewer == "viser" and not self.cfg.video else None
+        return self.viewer.url if self.kind == "viser" else None
 
     def reset(self) -> None:
         """Every world back to its spawn, where its trail starts anew (the viewer's Reset) and the camera looks."""
@@ -134,9 +136,9 @@ class Session:
 
     def run(self, signals: StopSignals) -> int:
         """Step and draw until the viewer closes, ``--steps`` are done or a signal arrives; the steps taken."""
-        cfg, p, live = self.cfg, self.player, self.cfg.viewer in ("viser", "gl") and not self.cfg.video
+        cfg, p, live = self.cfg, self.player, self.kind in ("viser", "gl")
         self.frame(None)
-        if cfg.video:
+        if self.kind == "video":
             self.film(cfg.video, cfg.steps or VIDEO_STEPS, signals)
             return p.steps
         due = since = time.monotonic()
@@ -159,7 +161,7 @@ class Session:
     def close(self) -> None:
         """Stop the viewer; a recording is written (an error writing it is raised, not swallowed)."""
         try:
-            if self.cfg.viewer == "viser" and self.cfg.record and not self.cfg.video:
+            if self.kind == "viser" and self.cfg.record:
                 self.viewer.save_recording()  # close() would swallow an error writing it
         finally:
             self.viewer.close()

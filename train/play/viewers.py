@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import math
 import io
 import ipaddress
+import math
 import socket
 import sys
 from pathlib import Path
@@ -166,9 +166,9 @@ def frame_worlds(viewer, offsets: np.ndarray) -> None:
 
 
 class FollowCamera:
-    """The camera of :func:`frame_worlds` aimed at where the robots are, so that it frames
-    every world as they walk: the worlds drawn at ``offsets`` (N, 3) [m], one policy step of ``dt`` [s] between
-    two calls of :meth:`follow`, eased over :data:`FOLLOW_SECONDS`."""
+    """The camera of :func:`frame_worlds` aimed at where the robots are, so that it frames every world as they
+    walk: the worlds drawn at ``offsets`` (N, 3) [m], one policy step of ``dt`` [s] between two calls of
+    :meth:`follow`, eased over :data:`FOLLOW_SECONDS`."""
 
     def __init__(self, viewer, offsets: np.ndarray, dt: float, base: np.ndarray) -> None:
         self.viewer, self.offsets = viewer, offsets
