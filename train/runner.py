@@ -31,8 +31,10 @@ __all__ = ["QUICK_CPU", "RESUMABLE", "SkillRunner", "apply_variant", "resumed_co
 
 QUICK_CPU = {"env.num_envs": 16, "iterations": 10}
 """The quick CPU run of ``--device auto`` without CUDA: these fields, where they were not given."""
-RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "device", "run_dir")
-"""The fields a resumed run may change (how long it runs, where, and how it checkpoints); the others are the run's."""
+RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "device", "run_dir", "video_interval",
+             "video_length", "video_envs")
+"""The fields a resumed run may change (how long it runs, where, how it checkpoints and films); the others are the
+run's."""
 
 
 def variant_preset(env: EnvConfig, variant: str) -> dict[str, Any]:
@@ -154,6 +156,10 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
     runner = build_run(cfg, device, run_dir, env, kind, settings, seed)
     if verbose and rank == 0:
         print(runner.networks, end="")
+    if cfg.video_interval and runner.run_dir is not None:
+        from train.play.clips import TrainingClips  # only now: GL and the encoders load only for clips
+
+        runner.clips = TrainingClips(runner, cfg, run_dir)
     try:
         if resume is not None:
             runner.load(resume, loaded=loaded)
@@ -178,6 +184,8 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
         elif rank == 0:
             print(f"nothing to do: the checkpoint already has {runner.current_learning_iteration} of {cfg.iterations} iterations")
     finally:
+        if runner.clips is not None:
+            runner.clips.close()
         if runner.owns_process_group:
             torch.distributed.destroy_process_group()
     return run_dir

@@ -7,6 +7,7 @@ import contextlib
 import errno
 import io
 import ipaddress
+import math
 import socket
 import sys
 from pathlib import Path
@@ -24,6 +25,8 @@ VISER_INSTALL = "pip install 'viser>=1.1.1' (in a csd checkout: pip install -e '
 GOAL_COLOR = (0.95, 0.55, 0.1)
 CAMERA_PITCH_DEG, CAMERA_YAW_DEG, CAMERA_DISTANCE = -25.0, 45.0, 6.0
 """The camera's view of the worlds: pitch and yaw [deg], distance [m] beyond their extent."""
+FOLLOW_SECONDS = 0.5
+"""[s] time constant over which a following camera catches up with the worlds, so a step's sway does not shake it."""
 ARROW = 0.5
 """[m] length of the goal yaw's arrow."""
 GROUND_LIFT = 0.02
@@ -43,7 +46,12 @@ cloth, and dragging a robot with the mouse."""
 
 def check_viewer(cfg: PlayConfig) -> None:
     """What ``cfg``'s viewer needs that can be checked before any work: its package, a free port, a writable
-    ``--record`` folder; a ValueError names the flag."""
+    ``--record`` folder (or ``--video`` file); a ValueError names the flag."""
+    if cfg.video:
+        from train.play.video import check_video
+
+        check_video(cfg.video, "--video")
+        return
     if cfg.viewer == "viser":
         try:
             import viser
@@ -83,7 +91,12 @@ def is_loopback(host: str) -> bool:
 
 
 def make_viewer(cfg: PlayConfig, fps: int):
-    """The Newton viewer of ``cfg.viewer`` (``fps``: frames per second of a USD file)."""
+    """The Newton viewer of ``cfg.viewer``, or the headless one of ``cfg.video`` (``fps``: frames per second of a
+    USD file)."""
+    if cfg.video:
+        from train.play.video import headless_viewer
+
+        return headless_viewer(cfg.width, cfg.height, "--video")
     if cfg.viewer == "viser":
         from newton.viewer import ViewerViser
 
@@ -118,20 +131,68 @@ def suit_legged_robots(viewer) -> None:
         setattr(viewer, option, False)
 
 
+def show_worlds(viewer, scene, spacing: float) -> np.ndarray:
+    """Give ``viewer`` the Newton ``scene``'s model, its worlds ``spacing`` [m] apart, with the display options of
+    :func:`suit_legged_robots`; where it draws each world's origin, float (N, 3) [m]."""
+    viewer.set_model(scene.model)
+    suit_legged_robots(viewer)
+    viewer.set_world_offsets((spacing, spacing, 0.0))
+    return world_offsets(viewer, scene.world_count)
+
+
 def world_offsets(viewer, world_count: int) -> np.ndarray:
     """Where the viewer draws each world's origin, float (N, 3) [m]."""
     offsets = viewer.world_offsets.numpy() if viewer.world_offsets is not None else np.zeros((world_count, 3))
     return np.asarray(offsets, dtype=np.float32)[:world_count]
 
 
-def frame_worlds(viewer, offsets: np.ndarray) -> None:
-    """Point the camera from above and behind at the middle of the worlds (``offsets`` (N, 3) [m]), far enough
-    back to see them all."""
+def world_spread(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """The middle (3,) [m] of ``points`` (N, 3) and their extent [m], the longer side of their box in the plane."""
+    extent = float(np.ptp(points[:, :2], axis=0).max()) if len(points) > 1 else 0.0
+    return points.mean(axis=0), extent
+
+
+def aim_camera(viewer, middle: np.ndarray, extent: float) -> None:
+    """Point the camera from above and behind at ``middle`` (3,) [m], far enough back to see ``extent`` [m]."""
     pitch, yaw = np.radians(CAMERA_PITCH_DEG), np.radians(CAMERA_YAW_DEG)
     front = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
-    extent = float(np.ptp(offsets[:, :2], axis=0).max()) if len(offsets) > 1 else 0.0
-    position = offsets.mean(axis=0) - front * (CAMERA_DISTANCE + extent)
+    position = middle - front * (CAMERA_DISTANCE + extent)
     viewer.set_camera(wp.vec3(*position.astype(np.float32)), CAMERA_PITCH_DEG, CAMERA_YAW_DEG)
+
+
+def frame_worlds(viewer, offsets: np.ndarray) -> None:
+    """Point the camera at the middle of the worlds (``offsets`` (N, 3) [m]), far enough back to see them all."""
+    aim_camera(viewer, *world_spread(offsets))
+
+
+class FollowCamera:
+    """The camera of :func:`frame_worlds` aimed at where the robots are, so that it frames every world as they
+    walk: the worlds drawn at ``offsets`` (N, 3) [m], one policy step of ``dt`` [s] between two calls of
+    :meth:`follow`, eased over :data:`FOLLOW_SECONDS`."""
+
+    def __init__(self, viewer, offsets: np.ndarray, dt: float, base: np.ndarray) -> None:
+        self.viewer, self.offsets = viewer, offsets
+        self._ease = 1.0 - math.exp(-dt / FOLLOW_SECONDS)
+        self.snap(base)
+
+    def snap(self, base: np.ndarray) -> None:
+        """Look at the bases (N, 3) [m] at once (a fresh start)."""
+        self.middle, self.extent = world_spread(self._points(base))
+        aim_camera(self.viewer, self.middle, self.extent)
+
+    def _points(self, base: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+        """Where the view must reach: each base, on the ground (its bobbing would shake the view), and goal."""
+        points = [self.offsets.copy() for _ in range(1 if goal is None else 2)]
+        for p, xy in zip(points, (base, goal)):
+            p[:, :2] += xy[:, :2]
+        return np.concatenate(points)
+
+    def follow(self, base: np.ndarray, goal: np.ndarray | None = None) -> None:
+        """Turn towards the bases (N, 3) [m] (and the goals (N, 2 | 3), x, y [m] first), each in its world."""
+        middle, extent = world_spread(self._points(base, goal))
+        self.middle = self.middle + self._ease * (middle - self.middle)
+        self.extent += self._ease * (extent - self.extent)
+        aim_camera(self.viewer, self.middle, self.extent)
 
 
 def _vec3s(viewer, points: np.ndarray) -> wp.array:
