@@ -64,8 +64,8 @@ class GoalController(nn.Module):
 
     Args:
         encoder: φ, float (B, S) raw state → (B, d).
-        position_columns: (start, stop) of the base position in the state (x, y first; e.g. ``base_pos``
-            of the ANYmal state, ``pos`` of the point mass).
+        position_columns: (start, stop) of the base position in the state (x, y first; an env's
+            ``SkillEnv.base_position``).
         quat_columns: (start, stop) of the base quaternion (x, y, z, w) in the state, or ``None`` when the
             state has none (goals then carry no heading).
         radius: R, the skill radius.

@@ -1,4 +1,4 @@
-"""Shared test fixtures: the repository root, the reference data directory, a quiet Warp, a 64-world
+"""Shared test fixtures: the repository root, the reference data directory, a quiet Warp, a small
 ANYmal training runner, a stage timer that marks where each stage of its loop begins, and a log of the
 torch ops a block dispatches."""
 
@@ -48,14 +48,19 @@ def shared_dir() -> Path:
 
 @pytest.fixture
 def anymal_runner():
-    """``make(device)`` → a training runner on a 64-world ANYmal env with 8-step episodes, built as
-    ``csd train`` builds one (:func:`train.skill_runner.build_run`); its env is ``runner.env``."""
+    """``make(device)`` → a training runner on an 8-world ANYmal env with 8-step episodes and rollouts of 10 steps
+    (so one crosses episode ends), built as ``csd train`` builds one (:func:`train.skill_runner.build_run`), with
+    networks and updates no bigger than the collection and the update paths need; its env is ``runner.env``."""
 
     def make(device: str):
-        from csd.config import EnvConfig, TrainConfig
+        from csd.config import EnvConfig, ObjectiveConfig, PPOConfig, SkillConfig, TrainConfig
         from train.skill_runner import build_run
 
-        return build_run(TrainConfig(env=EnvConfig(num_envs=64, episode_length=8), device=device), device)
+        return build_run(TrainConfig(
+            device=device, env=EnvConfig(num_envs=8, episode_length=8), skill=SkillConfig(encoder_hidden=(16,)),
+            objective=ObjectiveConfig(encoder_epochs=1, encoder_mini_batches=2),
+            ppo=PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=10, num_learning_epochs=1,
+                          num_mini_batches=2)))
 
     return make
 

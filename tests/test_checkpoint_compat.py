@@ -49,7 +49,7 @@ def test_old_anymal_checkpoint_evaluates_goals_as_before(tmp_path):
     assert main(["eval", "goal", "--checkpoint", str(DATA / "anymal_model_1.pt"), "--device", "cpu",
                  "--random-goals", "2", "--steps", "10", "--out", str(out)]) == 0
     result = json.loads((out / "goal.json").read_text())
-    assert result["worlds"] == 2 and 0.0 <= result["summary"]["success_rate"] <= 1.0
+    assert result["worlds"] == 2 and result["summary"]["success_rate"] == 0.0  # neither reaches its goal in 10 steps
     assert [g["final_error"] for g in result["goals"]] == pytest.approx(GOAL_FINAL_ERRORS, rel=1e-5)
 
 
@@ -102,7 +102,8 @@ def test_checkpoints_name_no_module_of_the_project(tmp_path, name):
         from train.runner import train
 
         cfg = TrainConfig(iterations=1, device="cpu", run_dir=str(tmp_path / "run"), skill=SkillConfig(encoder_hidden=(8,)),
-                          ppo=PPOConfig(actor_hidden=(8,), critic_hidden=(8,), num_steps_per_env=4), env=EnvConfig())
+                          ppo=PPOConfig(actor_hidden=(8,), critic_hidden=(8,), num_steps_per_env=4),
+                          env=EnvConfig(num_envs=4, episode_length=4))
         path = train(cfg, env=PointMassEnv(4, episode_length=4)) / "model_1.pt"
     else:
         path = DATA / name

@@ -56,7 +56,7 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
     assert json.loads((run / "git.json").read_text())["revision"]
     ckpt = run / "model_2.pt"
     assert ckpt.is_file()
-    runner = build_run(cfg, "cpu")
+    runner = build_run(cfg)
     runner.load(ckpt)
     assert runner.current_learning_iteration == 2
     saved = torch.load(ckpt, weights_only=False)

@@ -11,7 +11,6 @@ import pytest
 
 from csd import config as C
 from train.cli import build_parser
-from train.runner import apply_variant
 
 
 def _parse(argv: list[str]) -> C.TrainConfig:
@@ -45,9 +44,9 @@ def test_flags_are_kebab_case_leaf_names_and_override():
     # untouched fields keep their defaults
     assert cfg.ppo.critic_hidden == C.PPOConfig().critic_hidden
     # ... and what training runs keeps every flag given.
-    given = C.given_fields(C.TrainConfig, build_parser().parse_args(["train", *flags]))
-    assert apply_variant(cfg, given) == dataclasses.replace(cfg, env=dataclasses.replace(
-        cfg.env, reward_terms=(), reward_weights=()))
+    given = dict.fromkeys(C.given_fields(C.TrainConfig, build_parser().parse_args(["train", *flags])), C.COMMAND_LINE)
+    assert C.resolve(dataclasses.replace(cfg, device="cpu"), given).config == dataclasses.replace(
+        cfg, device="cpu", env=dataclasses.replace(cfg.env, reward_terms=(), reward_weights=()))
 
 
 def test_help_shows_each_flag_by_its_own_name():

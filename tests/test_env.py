@@ -250,7 +250,7 @@ def test_the_skill_hook_draws_for_every_world_then_for_the_reset_ones():
         calls.append(mask.clone())
         z[mask] = float(len(calls))
 
-    env.set_skill_sampler(hook)
+    env.set_skill_hook(hook)
     assert calls[0].all() and torch.all(env.get_observations()["skill"] == 1.0)
     env.episode_length_buf[1] = env.max_episode_length - 1  # world 1 times out at the next step
     held = env.get_observations()
@@ -310,13 +310,13 @@ def test_a_loaded_state_continues_the_episodes_exactly():
     g = torch.Generator().manual_seed(1)
     actions = [torch.rand(3, 12, generator=g) - 0.5 for _ in range(17)]
     env, draws = _env(**cfg), _Draws()
-    env.set_skill_sampler(draws)
+    env.set_skill_hook(draws)
     _record(env, actions[:9])
     state, stream = env.state_dict(), draws.g.get_state()
     expected = _record(env, actions[9:])
 
     resumed, resumed_draws = _env(**cfg), _Draws()
-    resumed.set_skill_sampler(resumed_draws)
+    resumed.set_skill_hook(resumed_draws)
     resumed.load_state_dict(state)
     resumed_draws.g.set_state(stream)
     got = _record(resumed, actions[9:])

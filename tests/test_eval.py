@@ -15,7 +15,7 @@ from csd import config as C
 from csd import metrics
 from csd.env.pointmass import PointMassEnv
 from csd.goal import GoalController
-from train.cli import main
+from train.cli import build_parser, main
 from train.evaluation import cli as eval_cli
 from train.evaluation.compare import CURVE_TAGS, read_curves
 from train.evaluation.coverage import evaluate_coverage
@@ -192,19 +192,20 @@ def test_compare_gives_the_numbers_of_the_single_commands(checkpoint, tmp_path):
 # Bad input
 
 
-def test_goal_defaults_to_the_shipped_policy(checkpoint, tmp_path, capsys, monkeypatch):
-    """Without --checkpoint, goal tracking reads the shipped inference checkpoint and writes to ./eval-goal;
-    an install without one says what to pass."""
-    from train.evaluation import loading
-    from train.evaluation.export import inference_checkpoint
-
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(loading, "SHIPPED_POLICY", tmp_path / "absent.pt")
-    assert main(["eval", "goal", "--device", "cpu"]) == 2
-    assert "no shipped policy" in capsys.readouterr().err
-    monkeypatch.setattr(loading, "SHIPPED_POLICY", inference_checkpoint(checkpoint, tmp_path / "shipped.pt"))
-    assert main(["eval", "goal", "--device", "cpu", "--ring", "2", "--steps", "4"]) == 0
-    assert json.loads((tmp_path / "eval-goal" / "goal.json").read_text())["checkpoint"] == str(tmp_path / "shipped.pt")
+def test_goal_takes_one_of_steps_and_goal_time_and_each_command_tells_its_out_default(checkpoint, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["eval", "goal", "--checkpoint", str(checkpoint), "--device", "cpu", "--steps", "8", "--goal-time",
+                 "1", "--out", str(out)]) == 2
+    assert "--steps and --goal-time both set how long each goal is tracked" in capsys.readouterr().err
+    assert not out.exists()
+    with pytest.raises(SystemExit):
+        main(["eval", "goal", "--device", "cpu"])
+    assert "the following arguments are required: --checkpoint" in capsys.readouterr().err
+    commands = build_parser()._subparsers._group_actions[0].choices["eval"]._subparsers._group_actions[0].choices
+    for name, default in (("compare", "eval-compare"), ("curves", "eval-curves"), ("speed", "<run>/eval"),
+                          ("goal", "<run>/eval"), ("export", "<run>/export")):
+        text = " ".join(commands[name].format_help().split())
+        assert f"output folder (default: {default})" in text, name
 
 
 def test_missing_checkpoint(tmp_path, capsys):
@@ -292,7 +293,7 @@ def test_goal_on_anymal_with_recording(tmp_path):
     from train.skill_runner import build_run
 
     cfg = _tiny_config(tmp_path / "run", 2, skill_dim=3)
-    build_run(cfg, "cpu", tmp_path / "run").save(tmp_path / "run" / "model_0.pt")
+    build_run(cfg, tmp_path / "run").save(tmp_path / "run" / "model_0.pt")
     goals = tmp_path / "goals.csv"
     goals.write_text("x,y,yaw\n1.0,0.0,1.57\n0.0,-1.0,0.0\n")
     out = tmp_path / "out"

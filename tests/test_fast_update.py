@@ -10,6 +10,7 @@ graph per size.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import math
 
@@ -32,7 +33,7 @@ EPISODE = 7  # episodes end inside the rollout, so time-out bootstrapping is in 
 ITERATIONS = 2
 
 CASES = [("ours", "adaptive", 8e-3), ("lsd", "adaptive", 1e-7), ("metra", "fixed", 8e-3)]
-ROLLOUT_LOGS = {"intrinsic_reward", "extrinsic_reward"}
+ROLLOUT_LOGS = {"weighted_intrinsic_reward", "extrinsic_reward"}
 
 
 def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, tf32: bool = False, **objective) -> C.TrainConfig:
@@ -49,7 +50,8 @@ def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, tf32: bool =
 def _runner(cfg: C.TrainConfig, device: str) -> SkillRunner:
     prior = skill_prior(cfg.skill, cfg.objective.method)
     env = PointMassEnv(ENVS, episode_length=EPISODE, skill_dim=prior.width, device=device)
-    runner = build_run(cfg, device, env=env, seed=0)
+    cfg = dataclasses.replace(cfg, device=device, env=C.EnvConfig(num_envs=ENVS, episode_length=EPISODE))
+    runner = build_run(cfg, env=env, seed=0)
     runner.alg.train_mode()
     return runner
 

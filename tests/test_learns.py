@@ -14,6 +14,7 @@ matched φ = position, Ours travels |z| (ratio 3) and LSD travels max_speed·dt�
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 from pathlib import Path
 
@@ -46,6 +47,7 @@ def _cfg(method: str, run_dir: Path, encoder_input: str = "full", iterations: in
         objective=C.ObjectiveConfig(method=method, encoder_epochs=5, **objective),
         ppo=C.PPOConfig(actor_hidden=(64, 64), critic_hidden=(64, 64), num_steps_per_env=EPISODE,
                         num_learning_epochs=5, entropy_coef=0.0, init_noise_std=0.5),
+        env=C.EnvConfig(num_envs=ENVS, episode_length=EPISODE),
     )
 
 
@@ -88,7 +90,7 @@ def trained(tmp_path_factory):
 def _rollout(cfg: C.TrainConfig, skills: torch.Tensor) -> tuple[torch.Tensor, SkillRunner]:
     """The states s_0 … s_N (M, N + 1, S) of deterministic episodes with ``skills`` (M, width), and the runner."""
     env = _env(cfg, skills.shape[0])
-    runner = build_run(cfg, "cpu", env=env)
+    runner = build_run(dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=env.num_envs)), env=env)
     runner.load(Path(cfg.run_dir) / f"model_{cfg.iterations}.pt", load_cfg={"actor": True, "encoder": True})
     policy = runner.get_inference_policy()
     with torch.inference_mode():

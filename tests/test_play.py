@@ -42,11 +42,9 @@ def test_bad_options_name_their_field():
 
 
 def test_the_null_viewer_runs_without_viser_and_sigterm_stops_it(monkeypatch, capsys):
-    import train.play.session as session
     from train.play import Player
 
     monkeypatch.setitem(sys.modules, "viser", None)  # an install without the viewer extra
-    monkeypatch.setattr(session, "SHIPPED_POLICY", Path("/nonexistent/anymal_c_ours_2d.pt"))
     step, taken = Player.step, []
 
     def step_then_terminate(self):
@@ -491,14 +489,12 @@ def test_a_recording_is_written_and_reads_back(tmp_path, capsys):
 
 def test_3d_skills_take_the_heading_and_goals_their_yaw():
     from csd.config import SkillConfig, TrainConfig
-    from csd.learn.objectives import make_objective
     from train.evaluation.loading import untrained_run
     from train.play import Controls, Player
 
     cfg = TrainConfig(skill=SkillConfig(skill_dim=3))
     run = untrained_run(cfg, "cpu", num_envs=2)
-    player = Player(run, make_objective(cfg.objective, cfg.env.episode_length),
-                    Controls(direction_deg=180.0, magnitude=0.5, heading=0.6))
+    player = Player(run, Controls(direction_deg=180.0, magnitude=0.5, heading=0.6))
     z = player.apply_controls()["policy"][:, -3:]
     radius = cfg.skill.skill_radius
     assert torch.allclose(z, torch.tensor([[-0.4 * radius, 0.0, 0.3 * radius]] * 2), atol=1e-4)

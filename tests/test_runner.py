@@ -19,7 +19,8 @@ from csd import config as C
 from csd.env.pointmass import PointMassEnv, PointMassSettings
 from csd.env.skills import SkillSampler
 from train.cli import build_parser, main
-from train.runner import QUICK_CPU, SkillRunner, apply_variant, train, variant_preset
+from csd.config import QUICK_CPU, variant_preset
+from train.runner import SkillRunner, train
 from train.skill_runner import build_run
 
 EPISODE = 10
@@ -42,6 +43,7 @@ def _cfg(run_dir: Path, iterations: int = 4, **objective) -> C.TrainConfig:
         objective=C.ObjectiveConfig(encoder_epochs=2, encoder_mini_batches=2, **objective),
         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=EPISODE, num_learning_epochs=2,
                         num_mini_batches=2),
+        env=C.EnvConfig(num_envs=ENVS, episode_length=EPISODE),
     )
 
 
@@ -52,16 +54,17 @@ def _env(skill_dim: int = 2) -> PointMassEnv:
 @pytest.fixture
 def point_mass_cli(monkeypatch):
     """`csd train` builds a point mass of its config's size (of class ``built.env_class``) instead of the ANYmal
-    env; ``built`` lists the (num_envs, episode_length, skill_dim) of each env built."""
+    env; ``built`` lists the (num_envs, episode_length, skill_dim) of each env built, ``built.configs`` the run
+    config each was built for."""
     import train.skill_runner
-
-    built = []
 
     def build_env(cfg, device, skill_dim, kind="anymal", settings=None):
         built.append((cfg.env.num_envs, cfg.env.episode_length, cfg.skill.skill_dim))
+        built.configs.append(cfg)
         return built.env_class(cfg.env.num_envs, episode_length=cfg.env.episode_length, skill_dim=cfg.skill.skill_dim)
 
     built = type("Built", (list,), {"env_class": PointMassEnv})()
+    built.configs = []
     monkeypatch.setattr(train.skill_runner, "build_env", build_env)
     return built
 
@@ -78,10 +81,7 @@ def test_run_directory_holds_config_git_checkpoints_and_events(tmp_path):
     run = train(_cfg(tmp_path / "run", iterations=3), env=_env())
     assert run == tmp_path / "run"
     assert sorted(p.name for p in run.glob("model_*.pt")) == ["model_2.pt", "model_3.pt"]
-    assert C.load(C.TrainConfig, run / "config.json") == dataclasses.replace(
-        _cfg(tmp_path / "run", iterations=3),
-        env=C.EnvConfig(num_envs=ENVS, episode_length=EPISODE),  # the size of the env it ran
-    )
+    assert C.load(C.TrainConfig, run / "config.json") == _cfg(tmp_path / "run", iterations=3)
     git = json.loads((run / "git.json").read_text())
     assert set(git) == {"revision", "dirty"}
     assert list(run.glob("events.out.tfevents.*"))
@@ -95,9 +95,10 @@ def test_every_iteration_logs_its_losses_at_its_own_step(tmp_path):
     run = train(_cfg(tmp_path / "run", iterations=3), env=_env())
     events = EventAccumulator(str(run))
     events.Reload()
-    for key in ("Skill/encoder", "Skill/lambda", "Skill/intrinsic_reward", "Loss/surrogate", "Perf/steps_per_s"):
+    for key in ("Skill/encoder", "Skill/lambda", "Skill/weighted_intrinsic_reward", "Loss/surrogate",
+                "Perf/steps_per_s"):
         assert [e.step for e in events.Scalars(key)] == [0, 1, 2], key
-    assert len({e.value for e in events.Scalars("Skill/intrinsic_reward")}) == 3
+    assert len({e.value for e in events.Scalars("Skill/weighted_intrinsic_reward")}) == 3
 
 
 def test_a_non_finite_encoder_update_raises_before_any_checkpoint(tmp_path, monkeypatch):
@@ -337,18 +338,24 @@ def test_every_bad_checkpoint_kind_is_refused_by_name_before_the_env_is_built(tm
     assert point_mass_cli == []
 
 
-def test_the_cpu_auto_device_keeps_the_flags_given(tmp_path, point_mass_cli, monkeypatch, capsys):
+def test_the_cpu_auto_device_is_a_quick_cpu_run_that_the_flags_override(tmp_path, point_mass_cli, monkeypatch,
+                                                                          capsys):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     auto = FLAGS[4:]  # without --device cpu --num-envs 16
-    assert FLAGS[:4] == ["--device", "cpu", "--num-envs", str(ENVS)]
+    assert FLAGS[:4] == ["--device", "cpu", "--num-envs", str(ENVS)] and QUICK_CPU["env.num_envs"] != 4
     assert main(["train", *auto, "--iterations", "1", "--run-dir", str(tmp_path / "a")]) == 0
     cfg = C.load(C.TrainConfig, tmp_path / "a" / "config.json")
-    assert (cfg.env.num_envs, cfg.iterations, cfg.device) == (QUICK_CPU["env.num_envs"], 1, "auto")
-    assert f"a quick CPU run: CPU-sized defaults --num-envs {QUICK_CPU['env.num_envs']} (" in capsys.readouterr().err
+    assert (cfg.env.num_envs, cfg.iterations, cfg.device) == (QUICK_CPU["env.num_envs"], 1, "cpu")
+    err = capsys.readouterr().err
+    assert f"no CUDA device: a quick CPU run with --num-envs {QUICK_CPU['env.num_envs']}; --iterations 1 overrides the " \
+           f"quick CPU run, which sets --num-envs {QUICK_CPU['env.num_envs']} --iterations {QUICK_CPU['iterations']}" \
+           in err, err
     assert main(["train", *auto, "--num-envs", "4", "--iterations", "2", "--run-dir", str(tmp_path / "b")]) == 0
     cfg = C.load(C.TrainConfig, tmp_path / "b" / "config.json")
     assert (cfg.env.num_envs, cfg.iterations) == (4, 2)
-    assert "CPU-sized defaults" not in capsys.readouterr().err
+    notes = [line for line in capsys.readouterr().err.splitlines() if "quick CPU" in line]
+    assert notes == ["no CUDA device: a quick CPU run; --num-envs 4, --iterations 2 override the quick CPU run, which "
+                     f"sets --num-envs {QUICK_CPU['env.num_envs']} --iterations {QUICK_CPU['iterations']}"]
     # Programmatic runs keep what differs from the defaults.
     small = C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4, num_learning_epochs=1)
     train(C.TrainConfig(iterations=1, run_dir=str(tmp_path / "c"), ppo=small))
@@ -388,59 +395,79 @@ def test_variants_preset_the_papers_ablations():
 
 @pytest.mark.parametrize("variant", ["full", "intrinsic-only", "termination", "contact-avoidance"])
 def test_a_variant_fills_in_only_the_fields_not_given(variant):
-    cfg = C.TrainConfig(variant=variant, env=C.EnvConfig(num_envs=3))
+    cfg = C.TrainConfig(variant=variant, device="cpu", env=C.EnvConfig(num_envs=3))
     preset = variant_preset(cfg.env, variant)
-    applied = apply_variant(cfg, {"variant", "env.num_envs"})
-    assert applied.env.num_envs == 3
+    applied = C.resolve(cfg, dict.fromkeys(("variant", "env.num_envs"), C.COMMAND_LINE)).config
+    assert applied.env.num_envs == 3 and applied.overrides == ()
     for path, value in preset.items():
         assert getattr(applied.env, path.split(".")[-1]) == value, path
-    # A given field that agrees with the variant is kept, and so is every field the variant does not set.
-    agreeing = apply_variant(applied, {"variant", *preset})
-    assert agreeing == applied
+    # A given field that agrees with the variant is no override, and every field the variant does not set is kept.
+    agreeing = C.resolve(applied, dict.fromkeys(("variant", *preset), C.COMMAND_LINE))
+    assert agreeing.config == applied and agreeing.notes == ()
 
 
-@pytest.mark.parametrize("variant, flags, says", [
-    ("full", ["--no-terminate-on-base-contact"], "--no-terminate-on-base-contact contradicts --variant full, "
-                                                 "which sets --terminate-on-base-contact"),
-    ("intrinsic-only", ["--terminate-on-base-contact"], "--terminate-on-base-contact contradicts --variant "
-                                                        "intrinsic-only, which sets --no-terminate-on-base-contact"),
+@pytest.mark.parametrize("variant, flags, says, overrides", [
+    ("full", ["--no-terminate-on-base-contact"], "--no-terminate-on-base-contact overrides --variant full, which "
+                                                 "sets --terminate-on-base-contact", ("env.terminate_on_base_contact",)),
+    ("intrinsic-only", ["--terminate-on-base-contact"], "--terminate-on-base-contact overrides --variant "
+     "intrinsic-only, which sets --reward-terms --reward-weights --no-terminate-on-base-contact",
+     ("env.terminate_on_base_contact",)),
     ("termination", ["--reward-terms", "collisions", "--reward-weights", "2"],
-     "--reward-terms collisions --reward-weights 2.0 contradicts --variant termination, which sets --reward-terms "
-     "--reward-weights"),
+     "--reward-terms collisions, --reward-weights 2.0 override --variant termination, which sets --reward-terms "
+     "--reward-weights --terminate-on-base-contact", ("env.reward_terms", "env.reward_weights")),
 ])
-def test_a_flag_that_contradicts_the_variant_stops_the_run_naming_both(tmp_path, point_mass_cli, capsys, variant,
-                                                                       flags, says):
+def test_a_flag_that_differs_from_the_variant_wins_says_so_and_config_json_records_it(
+        tmp_path, point_mass_cli, capsys, variant, flags, says, overrides):
     variant_flags = [] if variant == "full" else ["--variant", variant]  # full is the default
-    assert main(["train", *FLAGS, *variant_flags, *flags, "--iterations", "1", "--run-dir", str(tmp_path)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and says in err, err
-    assert point_mass_cli == [] and not list(tmp_path.iterdir())
-    # The same config and flags, given in code, are refused alike.
-    args = build_parser().parse_args(["train", *variant_flags, *flags])
-    cfg = dataclasses.replace(C.from_args(C.TrainConfig, args), run_dir=str(tmp_path), device="cpu")
-    with pytest.raises(ValueError, match="contradicts --variant"):
-        train(cfg, given=C.given_fields(C.TrainConfig, args))
-    assert point_mass_cli == []
-
-
-def test_the_variant_and_the_flags_that_agree_with_it_run_and_config_json_records_them(tmp_path, point_mass_cli):
-    assert main(["train", *FLAGS, "--variant", "intrinsic-only", "--no-terminate-on-base-contact",
-                 "--iterations", "1", "--run-dir", str(tmp_path / "a")]) == 0
-    env = C.load(C.TrainConfig, tmp_path / "a" / "config.json").env
-    assert (env.reward_terms, env.reward_weights, env.terminate_on_base_contact) == ((), (), False)
-    # A config file states the fields it holds, so a run's config.json repeats the run, variant and all.
+    assert main(["train", *FLAGS, *variant_flags, *flags, "--iterations", "1", "--run-dir", str(tmp_path / "a")]) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if "--variant" in line]
+    assert notes == [says]
+    recorded = C.load(C.TrainConfig, tmp_path / "a" / "config.json")
+    assert point_mass_cli.configs[0].env == recorded.env  # the env was built as config.json says
+    assert (recorded.variant, recorded.overrides) == (variant, overrides)
+    if variant == "full":
+        assert recorded.env.terminate_on_base_contact is False
+    # The run's config.json repeats it, override and all, and names the file for the override.
     assert main(["train", "--config", str(tmp_path / "a" / "config.json"), "--run-dir", str(tmp_path / "b")]) == 0
-    assert C.load(C.TrainConfig, tmp_path / "b" / "config.json") == dataclasses.replace(
-        C.load(C.TrainConfig, tmp_path / "a" / "config.json"), run_dir=str(tmp_path / "b"))
+    notes = [line for line in capsys.readouterr().err.splitlines() if "--variant" in line]
+    assert len(notes) == 1 and f"(from {tmp_path / 'a' / 'config.json'}) override" in notes[0], notes
+    assert C.load(C.TrainConfig, tmp_path / "b" / "config.json") == dataclasses.replace(recorded,
+                                                                                      run_dir=str(tmp_path / "b"))
+
+
+def test_a_run_config_with_another_variant_runs_as_that_variant(tmp_path, point_mass_cli, capsys):
+    assert main(["train", *FLAGS, "--iterations", "1", "--run-dir", str(tmp_path / "a")]) == 0
+    full = C.load(C.TrainConfig, tmp_path / "a" / "config.json")
+    assert full.env.reward_terms and full.env.terminate_on_base_contact and full.overrides == ()
+    capsys.readouterr()
+    assert main(["train", "--config", str(tmp_path / "a" / "config.json"), "--variant", "intrinsic-only",
+                 "--iterations", "1", "--run-dir", str(tmp_path / "b")]) == 0
+    assert "override" not in capsys.readouterr().err
+    ablation = C.load(C.TrainConfig, tmp_path / "b" / "config.json")
+    assert (ablation.variant, ablation.overrides) == ("intrinsic-only", ())
+    assert (ablation.env.reward_terms, ablation.env.reward_weights, ablation.env.terminate_on_base_contact) == (
+        (), (), False)
+    assert point_mass_cli.configs[-1].env == ablation.env
+    assert dataclasses.replace(ablation, variant="full", env=full.env, run_dir=full.run_dir) == full
+
+
+def test_build_run_takes_a_resolved_config_that_describes_the_env_it_is_handed(tmp_path):
+    cfg = _cfg(tmp_path)
+    with pytest.raises(ValueError, match="resolved config"):
+        build_run(dataclasses.replace(cfg, device="auto"), env=_env())
+    for env, says in ((PointMassEnv(ENVS + 1, episode_length=EPISODE), f"env.num_envs {ENVS}, the env's {ENVS + 1}"),
+                      (PointMassEnv(ENVS, episode_length=EPISODE + 2),
+                       f"env.episode_length {EPISODE}, the env's {EPISODE + 2}")):
+        with pytest.raises(ValueError, match=f"does not describe the env it is handed: {says}$"):
+            build_run(cfg, env=env)
+    runner = build_run(cfg, env=_env())
+    assert runner.alg.objective.episode_length == EPISODE
 
 
 def test_compute_returns_adds_the_intrinsic_reward_and_process_env_step_keeps_the_successor(tmp_path):
-    torch.manual_seed(0)
     cfg = dataclasses.replace(_cfg(tmp_path), objective=C.ObjectiveConfig(intrinsic_weight=2.5))
     env = _env()
-    env.set_skill_sampler(SkillSampler(2, 50.0, 0, "cpu"))
-    runner = SkillRunner(env, cfg, None, "cpu")
-    alg = runner.alg
+    alg = build_run(cfg, env=env).alg
     states, skills, next_states, rewards = [], [], [], []
     with torch.inference_mode():
         obs = env.get_observations()
@@ -493,12 +520,11 @@ def test_actions_are_drawn_from_the_policy_gaussian_without_torch_normal(tmp_pat
     """torch.normal(μ, σ) reads σ ≥ 0 back to the host on every call (a sync per env step on a GPU)."""
     from csd.learn.skill_ppo import SyncFreeGaussian
 
-    torch.manual_seed(0)
     cfg = _cfg(tmp_path)
-    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, init_noise_std=0.7))
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, init_noise_std=0.7),
+                              env=dataclasses.replace(cfg.env, num_envs=4096))
     env = PointMassEnv(4096, episode_length=EPISODE)
-    env.set_skill_sampler(SkillSampler(2, 50.0, 0, "cpu"))
-    alg = SkillRunner(env, cfg, None, "cpu").alg
+    alg = build_run(cfg, env=env).alg
     assert type(alg.actor.distribution) is SyncFreeGaussian
     monkeypatch.setattr(torch, "normal", lambda *a, **k: pytest.fail("sampled with torch.normal"))
     with torch.inference_mode():
@@ -519,31 +545,45 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+class _FirstSkills(PointMassEnv):
+    """A point mass that keeps the skills its first skill hook drew for every world."""
+
+    def set_skill_hook(self, fn) -> None:
+        super().set_skill_hook(fn)
+        if not hasattr(self, "first_skills"):
+            self.first_skills = self.skill.clone()
+
+
 def _rank_main(rank: int, port: int, folder: str) -> None:
+    """One rank of ``csd train`` under torchrun's variables, through :func:`train.runner.train`: its seed is
+    ``seed + RANK`` (the initial weights differ, so the broadcast must align them)."""
+    import train.runner
+
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), WORLD_SIZE="2", RANK=str(rank),
                       LOCAL_RANK=str(rank))
-    torch.manual_seed(100 + rank)  # different initial weights: the broadcast must align them
-    cfg = _cfg(Path(folder) / "run", iterations=2)
-    env = _env()
-    sampler = SkillSampler(2, 50.0, seed=rank, device="cpu")
-    env.set_skill_sampler(sampler)
-    runner = SkillRunner(env, cfg, Path(folder) / "run", "cpu", sampler)
-    runner.learn(2)
-    alg = runner.alg
+    runners = []
+    build = train.runner.build_run
+    train.runner.build_run = lambda *a, **k: runners.append(build(*a, **k)) or runners[-1]
+    env = _FirstSkills(ENVS, episode_length=EPISODE)
+    train.runner.train(_cfg(Path(folder) / "run", iterations=2), env=env)
+    alg = runners[0].alg
     torch.save({"actor": alg.actor.state_dict(), "critic": alg.critic.state_dict(), "encoder": alg.encoder.state_dict(),
-                "log_lambda": alg.lagrange.log_lambda.detach().clone(), "skills": env.skill.clone()},
+                "log_lambda": alg.lagrange.log_lambda.detach().clone(), "first_skills": env.first_skills},
                Path(folder) / f"rank{rank}.pt")
-    torch.distributed.destroy_process_group()
 
 
-def test_two_gloo_ranks_stay_in_sync_and_only_rank_0_writes(tmp_path):
+def test_two_gloo_ranks_stay_in_sync_each_with_its_seed_and_only_rank_0_writes(tmp_path):
     mp.spawn(_rank_main, args=(_free_port(), str(tmp_path)), nprocs=2, join=True)
     r0, r1 = (torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in (0, 1))
     for group in ("actor", "critic", "encoder"):
         for key in r0[group]:
             torch.testing.assert_close(r0[group][key], r1[group][key], msg=f"{group}.{key}")
     torch.testing.assert_close(r0["log_lambda"], r1["log_lambda"])
-    assert not torch.equal(r0["skills"], r1["skills"]), "each rank must draw its own skills"
+    seed = _cfg(tmp_path).seed
+    for rank, saved in enumerate((r0, r1)):  # each rank draws the skills of its own seed, seed + rank
+        z = torch.zeros(ENVS, 2)
+        SkillSampler(2, 50.0, seed + rank, "cpu")(torch.ones(ENVS, dtype=torch.bool), z)
+        torch.testing.assert_close(saved["first_skills"], z, msg=f"rank {rank}")
     assert sorted(p.name for p in (tmp_path / "run").glob("model_*.pt")) == ["model_2.pt"]
 
 
@@ -618,7 +658,7 @@ def test_random_episode_start_spreads_the_anymal_worlds_resets():
     cfg = C.TrainConfig(device="cpu", seed=1, env=C.EnvConfig(num_envs=8, episode_length=length),
                         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=4))
     env = AnymalEnv(cfg.env, device="cpu")
-    runner = build_run(cfg, "cpu", env=env)
+    runner = build_run(cfg, env=env)
     view = env.episode_length_buf
     torch.manual_seed(0)
     runner.learn(0, init_at_random_ep_len=True)
@@ -657,15 +697,13 @@ def test_the_ppo_reward_is_the_env_reward_plus_the_intrinsic_one_clipped_at_zero
     r_ext + w·r_int clipped at 0 from below under ``positive_rewards`` and the bootstrap left as it is."""
     steps, worlds, episode = 8, 4, 5  # every world times out within the rollout
     cfg = C.TrainConfig(
-        seed=0, skill=C.SkillConfig(skill_radius=5.0, encoder_hidden=(16,)),
+        seed=1, device="cpu", skill=C.SkillConfig(skill_radius=5.0, encoder_hidden=(16,)),
         objective=C.ObjectiveConfig(intrinsic_weight=0.7, positive_rewards=positive),
         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=steps, gamma=0.9),
+        env=C.EnvConfig(num_envs=worlds, episode_length=episode),
     )
     env = PointMassEnv(worlds, episode_length=episode, settings=PointMassSettings(action_penalty=2.0))  # penalties beyond the reward of ≤ 0.7
-    env.set_skill_sampler(SkillSampler(2, 5.0, 0, "cpu"))
-    runner = SkillRunner(env, cfg, None, "cpu")
-    alg = runner.alg
-    torch.manual_seed(1)
+    alg = build_run(cfg, env=env).alg
     extrinsic, bootstrap = [], []
     obs = env.get_observations()
     with torch.inference_mode():

@@ -1,7 +1,8 @@
 """The ``csd`` command line: ``csd scene``, ``csd train``, ``csd play``, ``csd profile``, ``csd eval``.
 
 Training flags are generated from :class:`csd.config.TrainConfig`; ``--config FILE`` (a JSON file
-such as a run's ``config.json``) supplies a base that the flags given on the command line override.
+such as a run's ``config.json``) supplies a base that the presets and the flags given on the command line override
+(:func:`csd.config.resolve`).
 ``--resume CKPT`` starts from the checkpoint's own config instead, which a flag may change only where
 that is safe (``train.runner.RESUMABLE``).
 """
@@ -36,13 +37,18 @@ def _train(args: argparse.Namespace) -> None:
     from train.checkpoint import read_checkpoint, run_config
     from train.runner import train
 
-    given = C.given_fields(C.TrainConfig, args)
+    # Only the flags on the command line are given; of a --config file, the fields it overrides its own variant's
+    # preset in (on a resume, where no preset applies, every field it states, so that a refusal names the file).
+    given = dict.fromkeys(C.given_fields(C.TrainConfig, args), C.COMMAND_LINE)
     if args.config:
         base = C.load(C.TrainConfig, args.config)
-        given |= C.stated_fields(C.TrainConfig, json.loads(Path(args.config).read_text()))
+        from_file = (C.stated_fields(C.TrainConfig, json.loads(Path(args.config).read_text())) if args.resume
+                     else C.overrides_of(base))
+        given = dict.fromkeys(from_file, str(args.config)) | given
     elif args.resume:
-        # The run's directory is the checkpoint's, wherever the run was started from.
-        base = dataclasses.replace(run_config(read_checkpoint(args.resume, resumable=True), args.resume), run_dir="")
+        # Where the run goes on, and on which device, is the resume's: its own directory, the device auto resolves.
+        base = dataclasses.replace(run_config(read_checkpoint(args.resume, resumable=True), args.resume), run_dir="",
+                                   device="auto")
     else:
         base = None
     cfg = C.from_args(C.TrainConfig, args, base)

@@ -7,30 +7,27 @@ import dataclasses
 
 import torch
 
-from csd.checks import check_device
-from csd.config import TrainConfig, differences, load, report_cpu_defaults
+from csd.config import COMMAND_LINE, TrainConfig, load, overrides_of, report_cpu_defaults, resolve, resolve_device
 from tools import profile
-from train.runner import apply_variant
 from train.skill_runner import SkillRunner, build_run
 
 
 def build_runner(cfg: TrainConfig, device: str) -> SkillRunner:
-    """The run of ``cfg`` (its variant applied) on ``device`` as :func:`train.runner.train` builds it
-    (:func:`train.skill_runner.build_run`), with no run directory."""
-    cfg = dataclasses.replace(apply_variant(cfg, {path for path, _, _ in differences(TrainConfig(), cfg)}), device=device)
-    return build_run(cfg, device)
+    """The run of ``cfg`` on ``device`` as :func:`train.runner.train` builds it (:func:`csd.config.resolve`, the
+    fields ``cfg`` sets against its variant kept; :func:`train.skill_runner.build_run`), with no run directory."""
+    given = dict.fromkeys(overrides_of(cfg), COMMAND_LINE) | {"device": COMMAND_LINE}
+    return build_run(resolve(dataclasses.replace(cfg, device=device), given).config)
 
 
 def run_from_args(a: argparse.Namespace) -> list[profile.Profile]:
     """``csd profile`` with the flags of :func:`tools.profile.add_arguments`."""
+    device = resolve_device(a.device, name="--device")
     num_envs = a.num_envs
     if num_envs is None:
-        kind = torch.device(check_device(a.device, "--device")).type
+        kind = torch.device(device).type
         num_envs = profile.NUM_ENVS[kind]
         if kind == "cpu":
             report_cpu_defaults("csd profile on the CPU", {"--num-envs": num_envs})
     cfg = load(TrainConfig, a.config) if a.config else None
-    if cfg is not None and a.method is None:
-        cfg = cfg.env
-    options = profile.ProfileOptions(num_envs, a.device, a.steps, a.format, a.out, a.method, a.iterations)
+    options = profile.ProfileOptions(num_envs, device, a.steps, a.format, a.out, a.method, a.iterations)
     return profile.run(options, build_runner, cfg)

@@ -29,6 +29,7 @@ from train.checkpoint import SIGNATURE_DEFAULTS, read_checkpoint
 from train.episodes import EpisodeStats
 from train.signals import Stopped, StopSignals
 
+
 def rsl_rl_cfg(cfg: TrainConfig, episode_length: int, encoder_columns: tuple[int, int] | None = None) -> dict:
     """The rsl-rl runner configuration of a training config (a fresh dict; rsl-rl mutates parts of it);
     ``encoder_columns``: the state columns the encoder reads (:func:`csd.learn.encoder.encoder_columns`), ``None``: all.
@@ -87,10 +88,9 @@ class SkillRunner(OnPolicyRunner):
     """OnPolicyRunner for :class:`SkillPPO`: tqdm, TensorBoard, csd checkpoints, gloo on CPU.
 
     Args:
-        env: an env that honours the skill contract (docs/ARCHITECTURE.md).
-        cfg: the (resolved) training config.
+        env: an env that honours the skill contract (docs/ARCHITECTURE.md) and that ``cfg`` describes.
+        cfg: the resolved training config (:func:`csd.config.resolve`); the learner runs on ``cfg.device``.
         run_dir: where TensorBoard and checkpoints go; ``None`` writes nothing (non-zero ranks, evaluation).
-        device: torch device of the learner.
         skill_sampler: the env's skill hook; its generator travels with checkpoints.
     """
 
@@ -99,9 +99,8 @@ class SkillRunner(OnPolicyRunner):
     networks: str = ""
     """rsl-rl's description of the networks, where :func:`build_run` kept it."""
 
-    def __init__(
-        self, env: SkillEnv, cfg: TrainConfig, run_dir: Path | None, device: str, skill_sampler: SkillSampler | None = None
-    ) -> None:
+    def __init__(self, env: SkillEnv, cfg: TrainConfig, run_dir: Path | None,
+                 skill_sampler: SkillSampler | None = None) -> None:
         self.train_config = cfg
         self.skill_sampler = skill_sampler
         # Wraps each named stage of learn() (csd profile installs a synchronising clock).
@@ -112,8 +111,8 @@ class SkillRunner(OnPolicyRunner):
         # reads the differences).
         self.phase_seconds = {"collection": 0.0, "learning": 0.0}
         self.owns_process_group = False
-        columns = encoder_columns(cfg.skill.encoder_input, env.state_slices)
-        super().__init__(env, rsl_rl_cfg(cfg, int(env.max_episode_length), columns), log_dir=None, device=device)
+        columns = encoder_columns(cfg.skill.encoder_input, env.base_position, env.base_velocity)
+        super().__init__(env, rsl_rl_cfg(cfg, cfg.env.episode_length, columns), log_dir=None, device=cfg.device)
         self.run_dir = run_dir if self.gpu_global_rank == 0 else None
 
     def _configure_multi_gpu(self) -> None:
@@ -217,7 +216,7 @@ class SkillRunner(OnPolicyRunner):
                 sps = frames / (collect_s + learn_s)
                 if writer is not None:
                     self._write_scalars(writer, it, loss_dict, episode_means, sps, collect_s, learn_s)
-                postfix = {"sps": f"{sps:.0f}", "r_int": f"{loss_dict['intrinsic_reward']:.3g}",
+                postfix = {"sps": f"{sps:.0f}", "w·r_int": f"{loss_dict['weighted_intrinsic_reward']:.3g}",
                            "r_ext": f"{loss_dict['extrinsic_reward']:.3g}"}
                 if rd.CURVE_TAGS[0] in episode_means:
                     postfix["dist"] = f"{episode_means[rd.CURVE_TAGS[0]]:.2f}"
@@ -257,7 +256,7 @@ class SkillRunner(OnPolicyRunner):
 
     def _write_scalars(self, writer, it: int, loss_dict: dict, episode_means: dict, sps: float,
                        collect_s: float, learn_s: float) -> None:
-        skill_keys = ("intrinsic_reward", "extrinsic_reward", "encoder", "encoder_objective", "constraint",
+        skill_keys = ("weighted_intrinsic_reward", "extrinsic_reward", "encoder", "encoder_objective", "constraint",
                       "constraint_violation", "skill_error", "lambda")
         for key, value in loss_dict.items():
             writer.add_scalar(f"{'Skill' if key in skill_keys else 'Loss'}/{key}", value, it)
@@ -377,23 +376,32 @@ class SkillRunner(OnPolicyRunner):
         return loaded["infos"]
 
 
-def build_run(cfg: TrainConfig, device: str, run_dir: Path | None = None, env: SkillEnv | None = None,
-              kind: str = DEFAULT_KIND, settings: dict[str, Any] | None = None, seed: int | None = None) -> SkillRunner:
-    """The run of ``cfg`` on ``device``, as ``csd train``, ``csd profile``, ``csd eval`` and the tests build it:
-    torch seeded with ``seed`` (default ``cfg.seed``), the env (``env``, else a new one of ``kind`` with
-    ``settings``, its reset randomisation seeded alike), its skill sampler of the run's prior (seeded alike) and
-    the runner (``run_dir``: where it writes; ``None``: nowhere). rsl-rl's description of the networks goes to
-    ``runner.networks``, not stdout.
+def build_run(cfg: TrainConfig, run_dir: Path | None = None, env: SkillEnv | None = None, kind: str = DEFAULT_KIND,
+              settings: dict[str, Any] | None = None, seed: int | None = None) -> SkillRunner:
+    """The run of the resolved config ``cfg`` (:func:`csd.config.resolve`: on ``cfg.device``), as ``csd train``,
+    ``csd profile``, ``csd eval``, ``csd play`` and the tests build it: torch seeded with ``seed`` (default
+    ``cfg.seed``), the env (``env``, once ``cfg`` is known to describe it: its worlds and episode length; else a new
+    one of ``kind`` with ``settings``, its reset randomisation seeded alike), its skill sampler of the run's prior
+    (seeded alike) and the runner (``run_dir``: where it writes; ``None``: nowhere). rsl-rl's description of the
+    networks goes to ``runner.networks``, not stdout.
     """
+    if cfg.device == "auto":
+        raise ValueError("build_run takes a resolved config (csd.config.resolve), not TrainConfig.device 'auto'")
+    if env is not None:
+        ran = {"num_envs": int(env.num_envs), "episode_length": int(env.max_episode_length)}
+        said = {name: getattr(cfg.env, name) for name in ran}
+        if said != ran:
+            raise ValueError("the config does not describe the env it is handed: "
+                             + ", ".join(f"env.{k} {said[k]}, the env's {ran[k]}" for k in ran if said[k] != ran[k]))
     seed = cfg.seed if seed is None else seed
     prior = skill_prior(cfg.skill, cfg.objective.method)
     torch.manual_seed(seed)
     if env is None:
-        env = build_env(dataclasses.replace(cfg, seed=seed), device, prior.width, kind, settings)
+        env = build_env(dataclasses.replace(cfg, seed=seed), cfg.device, prior.width, kind, settings)
     sampler = SkillSampler.of(prior, seed, env.device)
-    env.set_skill_sampler(sampler)
+    env.set_skill_hook(sampler)
     networks = io.StringIO()
     with contextlib.redirect_stdout(networks):  # rsl-rl prints the networks as it builds them
-        runner = SkillRunner(env, cfg, run_dir, device, sampler)
+        runner = SkillRunner(env, cfg, run_dir, sampler)
     runner.networks = networks.getvalue()
     return runner

@@ -17,6 +17,12 @@ from typing import Any, Literal, get_args, get_origin
 from csd.config.serial import differences, from_dict, leaves, to_dict
 
 
+def flag_leaves(cls: type) -> list:
+    """:func:`csd.config.serial.leaves` of ``cls`` less the fields that are no flag (``metadata["flag"]`` false: a
+    record the run writes, not a setting)."""
+    return [leaf for leaf in leaves(cls) if leaf[1].metadata.get("flag", True)]
+
+
 def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
@@ -26,7 +32,10 @@ def command_line(cfg: Any, base: Any | None = None) -> list[str]:
     differs, in declaration order: parsed by :func:`add_arguments`' flags and applied by :func:`from_args` on
     ``base``, they give ``cfg`` back. A ValueError names a field whose value no flag can give (an empty tuple)."""
     out: list[str] = []
+    flags = {".".join(path) for path, _, _ in flag_leaves(type(cfg))}
     for path, _, value in differences(type(cfg)() if base is None else base, cfg):
+        if path not in flags:
+            continue
         if isinstance(value, (list, tuple)) and not value:
             raise ValueError(f"{path} is empty, which {flag(path.split('.')[-1])} cannot say (it takes one value or more)")
         out += flag_tokens(path.split(".")[-1], value)
@@ -50,7 +59,7 @@ def flag_text(name: str, value: Any) -> str:
 def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     """One flag per leaf field of ``cls``; defaults are left unset so a ``--config`` file can supply them."""
     seen: dict[str, tuple[str, ...]] = {}
-    for path, f, hint in leaves(cls):
+    for path, f, hint in flag_leaves(cls):
         name = path[-1]
         if name in seen:
             raise TypeError(f"config leaf {'.'.join(path)} collides with {'.'.join(seen[name])}")
@@ -79,7 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
 def from_args(cls: type, args: argparse.Namespace, base: Any | None = None) -> Any:
     """Apply the flags that were given on top of ``base`` (or the defaults)."""
     data = to_dict(base if base is not None else cls())
-    dests = {"__".join(path) for path, _, _ in leaves(cls)}
+    dests = {"__".join(path) for path, _, _ in flag_leaves(cls)}
     for key, value in vars(args).items():
         if key not in dests:
             continue
@@ -94,7 +103,7 @@ def from_args(cls: type, args: argparse.Namespace, base: Any | None = None) -> A
 def given_fields(cls: type, args: argparse.Namespace) -> set[str]:
     """The dotted paths (``env.num_envs``) of the leaf fields of ``cls`` whose flags were given in ``args``
     (the flags have no argparse default, so a flag that was not given is absent)."""
-    dests = {"__".join(path) for path, _, _ in leaves(cls)}
+    dests = {"__".join(path) for path, _, _ in flag_leaves(cls)}
     return {key.replace("__", ".") for key in vars(args) if key in dests}
 
 

@@ -23,8 +23,7 @@ RECORD_SUFFIXES: dict[str, tuple[str, ...]] = {"viser": (".viser",), "usd": (".u
 class PlayConfig:
     """One ``csd play`` session."""
 
-    checkpoint: str = opt("", "a run's model_<k>.pt or an exported inference.pt; empty = the shipped policy, "
-                              "else an untrained policy")
+    checkpoint: str = opt("", "a run's model_<k>.pt or an exported inference.pt; empty = an untrained policy")
     viewer: Viewer = opt("viser", "viser: in the browser, with controls; gl: a desktop window; usd: a USD file "
                                   "(--record); null: none")
     num_envs: int = opt(4, "worlds, side by side in the view")
@@ -34,7 +33,7 @@ class PlayConfig:
     record: str = opt("", "write the session to this file: FILE.viser (viser, a page that plays back) or FILE.usd "
                           "(usd)")
     steps: int = opt(0, "policy steps, then stop by itself; 0 = until stopped")
-    episode_length: int = opt(0, "policy steps before a world starts over; 0 = the run's episodes")
+    episode_length: int = opt(0, "policy steps before a world starts over (and the N of r_int); 0 = the run's episodes")
     device: str = opt("auto", "cuda:N, cpu, or auto (CUDA when present)")
     paused: bool = opt(False, "start paused (the page's Step advances one policy step)")
     mode: Mode = opt("skill", "skill: one skill for every world; spread: skills spread over the worlds' "

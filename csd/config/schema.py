@@ -58,6 +58,19 @@ def _conforms(value: Any, hint: Any) -> bool:
     return True
 
 
+def leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:
+    """``(path, field, type)`` of every leaf field of ``cls``, depth first in declaration order."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            out += leaves(hint, prefix + (f.name,))
+        else:
+            out.append((prefix + (f.name,), f, hint))
+    return out
+
+
 def _check_fields(cfg: Any) -> None:
     """Every field of ``cfg`` against its annotation (so a JSON string where a number belongs, or a typo
     in a choice, is an error that names the field, not a TypeError deep inside the run)."""
@@ -366,6 +379,10 @@ class TrainConfig:
         True, "start the worlds at random points of their first episode, so resets spread over time "
               "(rsl-rl's init_at_random_ep_len); not on a resume that restores the env's episodes"
     )
+    overrides: tuple[str, ...] = field(default=(), metadata={
+        "help": "the fields of the variant's preset that the run sets otherwise (dotted paths), so that the variant's "
+                "name stays true; written by the resolution (csd.config.resolve), not a flag",
+        "flag": False})
     env: EnvConfig = field(default_factory=EnvConfig)
     skill: SkillConfig = field(default_factory=SkillConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -378,3 +395,6 @@ class TrainConfig:
         _require(self.save_interval > 0, c, "save_interval", "must be > 0")
         _require(self.max_minutes >= 0, c, "max_minutes", f"must be >= 0, got {self.max_minutes}")
         _require(self.keep_checkpoints >= 0, c, "keep_checkpoints", f"must be >= 0, got {self.keep_checkpoints}")
+        paths = {".".join(path) for path, _, _ in leaves(TrainConfig)}
+        for path in self.overrides:
+            _require(path in paths, c, "overrides", f"{path!r} is not a field of TrainConfig")

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, get_origin
 
 from csd.checks import existing_file
-from csd.config.schema import ControlConfig, EnvConfig, PPOConfig
+from csd.config.schema import ControlConfig, EnvConfig, PPOConfig, leaves
 
 RETIRED: dict[type, tuple[str, ...]] = {PPOConfig: ("cuda_graphs", "overlap_updates"), ControlConfig: ("effort_limit",)}
 """Fields an earlier csd wrote, which reading a dictionary accepts and drops. ``cuda_graphs`` and
@@ -72,19 +72,6 @@ def load(cls: type, path: str | Path, legacy: bool = False) -> Any:
         if str(e).startswith(str(p)):  # unknown keys are reported under the file's name already
             raise
         raise ValueError(f"{p}: {e}") from e
-
-
-def leaves(cls: type, prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], dataclasses.Field, Any]]:
-    """``(path, field, type)`` of every leaf field of ``cls``, depth first in declaration order."""
-    hints = typing.get_type_hints(cls)
-    out = []
-    for f in dataclasses.fields(cls):
-        hint = hints[f.name]
-        if dataclasses.is_dataclass(hint):
-            out += leaves(hint, prefix + (f.name,))
-        else:
-            out.append((prefix + (f.name,), f, hint))
-    return out
 
 
 def preset(cfg: Any, values: dict[str, Any], given: Collection[str]) -> tuple[Any, dict[str, Any]]:

@@ -60,8 +60,8 @@ class AnymalEnv(SkillEnv):
     """
 
     kind = "anymal"
-    position_field = "base_pos"
-    heading_field = "base_quat"
+    base_position, base_heading, base_velocity = (obs_k.slices(obs_k.STATE_FIELDS)[name]
+                                                  for name in ("base_pos", "base_quat", "base_lin_vel"))
 
     def __init__(self, cfg: EnvConfig, skill_dim: int = 2, device: str = "cpu", seed: int = 0) -> None:
         self.cfg = cfg
@@ -139,7 +139,7 @@ class AnymalEnv(SkillEnv):
                        batch_size=[W], device=device)
             for o, z in zip(self._obs, self._skills_t, strict=True)
         ]
-        self._base_xy_t = self._next_state_t[:, self.state_slices["base_pos"]][:, :2]
+        self._base_xy_t = self._next_state_t[:, self.base_position][:, :2]
         # extras["log"] (see _log): per reward term, the distance mean, the length and the fall fraction
         # (means over the ended worlds), then the distance max and overflows.
         log_keys = [f"/episode_reward/{name}" for name in self.reward_terms]
@@ -159,7 +159,7 @@ class AnymalEnv(SkillEnv):
         # stage_timer wraps each named stage of step() (csd profile installs a synchronising clock).
         self.use_graph = True
         self.stage_timer: StageTimer = untimed
-        with self._on_stream():
+        with self.warp_stream():
             self.reset()
             if dev.is_cuda:
                 self._capture()
@@ -171,7 +171,7 @@ class AnymalEnv(SkillEnv):
         return self._obs_t[self._parity]
 
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        with self._on_stream():
+        with self.warp_stream():
             with self.stage_timer("actions"):
                 self._actions_t.copy_(actions)
             for name, stage in self.stages:
@@ -212,14 +212,15 @@ class AnymalEnv(SkillEnv):
         """Nothing beyond the run's config: its ``EnvConfig`` describes this env whole."""
         return {}
 
-    def set_skill_sampler(self, fn: SkillHook) -> None:
+    def set_skill_hook(self, fn: SkillHook) -> None:
         """Install the hook that draws skills for reset worlds; it draws for every world now."""
         self._skill_hook = fn
         fn(torch.ones(self.num_envs, dtype=torch.bool, device=self.device), self._skill_t)
-        with self._on_stream():
+        with self.warp_stream():
             self._pack_observations()
 
-    def _on_stream(self) -> contextlib.AbstractContextManager:
+    def warp_stream(self) -> contextlib.AbstractContextManager:
+        """The block in which warp work runs on the env's stream (torch's current one on CUDA), as the step's does."""
         return wp.ScopedStream(self._stream) if self._stream is not None else contextlib.nullcontext()
 
     @property
@@ -230,7 +231,7 @@ class AnymalEnv(SkillEnv):
     def reset(self) -> TensorDict:
         """Reset every world (spawn pose, nominal joints, zeroed episode buffers), redraw skills and
         return the observations."""
-        with self._on_stream():
+        with self.warp_stream():
             self.d.reset_mask.fill_(True)
             self._reset_masked()
             self._pack_observations()
@@ -253,7 +254,7 @@ class AnymalEnv(SkillEnv):
         for name, value in state.items():
             if value.shape != ours[name].shape:
                 raise ValueError(f"AnymalEnv state {name!r} has shape {tuple(value.shape)}, this env {tuple(ours[name].shape)}")
-        with self._on_stream():
+        with self.warp_stream():
             self.scene.load_state_dict({k.removeprefix("scene."): v for k, v in state.items() if k.startswith("scene.")})
             for name in _CARRIED:
                 wp.to_torch(getattr(self.d, name)).copy_(state[name])
@@ -303,7 +304,7 @@ class AnymalEnv(SkillEnv):
 
     def capture_graph(self, fn: Callable[[], None]) -> wp.Graph:
         """``fn``'s warp work recorded as a CUDA graph, to replay with ``wp.capture_launch`` inside
-        :meth:`_on_stream` (CUDA only; warm ``fn`` up first).
+        :meth:`warp_stream` (CUDA only; warm ``fn`` up first).
 
         The capture runs on a stream of its own because torch's current stream is, by default, the legacy
         default stream, on which CUDA cannot capture; a graph captured anywhere replays on any stream.

@@ -59,11 +59,16 @@ class SkillEnv(VecEnv):
     kind: ClassVar[str]
     """The env's name in :data:`csd.env.registry.ENVS` and in checkpoints."""
 
-    position_field: ClassVar[str]
-    """The :attr:`state_slices` key of the base position (its first two columns are x, y [m])."""
+    base_position: slice
+    """The ``state`` columns of the base position [m] in its world's frame, x and y first."""
 
-    heading_field: ClassVar[str | None]
-    """The :attr:`state_slices` key of the base quaternion (x, y, z, w), ``None`` for an env without a heading."""
+    base_heading: slice | None
+    """The ``state`` columns of the base orientation, a quaternion (x, y, z, w); ``None`` for an env without a heading."""
+
+    base_velocity: slice | None
+    """The ``state`` columns of the base's linear velocity [m/s], its planar velocity (x, y) first, in the frame the
+    env states it in (the ANYmal-C's base frame); ``None`` where the state holds none (:meth:`planar_velocity`
+    differences the position instead)."""
 
     skill_dim: int
     """The width of z."""
@@ -100,16 +105,38 @@ class SkillEnv(VecEnv):
         """What rebuilds this env beside the run's config (JSON-serialisable); a checkpoint stores it with :attr:`kind`."""
 
     @abstractmethod
-    def set_skill_sampler(self, fn: SkillHook) -> None:
-        """Install ``fn(reset_mask, z)``, which writes new skills into ``z`` (num_envs, skill_dim) in place for the
-        masked worlds; it is called for every world now (and the observations repacked) and for the worlds that
-        reset after every step."""
+    def set_skill_hook(self, fn: SkillHook) -> None:
+        """Install the skill hook ``fn(reset_mask, z)`` (a :class:`csd.env.skills.SkillSampler` in training, a
+        :class:`csd.env.skills.SkillWriter` in evaluation), which writes new skills into ``z`` (num_envs, skill_dim)
+        in place for the masked worlds; it is called for every world now (and the observations repacked) and for
+        the worlds that reset after every step."""
 
     def set_skills(self, z: torch.Tensor) -> TensorDict:
         """Hold ``z`` (num_envs, skill_dim) as every world's skill, now and at every reset after, until
-        :meth:`set_skill_sampler` installs a hook again (evaluation); returns the observations with it."""
-        self.set_skill_sampler(SkillWriter(z))
+        :meth:`set_skill_hook` installs another hook (evaluation); returns the observations with it."""
+        self.set_skill_hook(SkillWriter(z))
         return self.get_observations()
+
+    def planar_velocity(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
+        """(N, 2) [m/s] the base's planar velocity over the step from ``state`` to ``next_state`` (N, S): the
+        :attr:`base_velocity` columns of ``next_state``, or the position's x, y difference over :attr:`dt`."""
+        if self.base_velocity is not None:
+            return next_state[:, self.base_velocity][:, :2]
+        xy = self.base_position.start
+        return (next_state[:, xy:xy + 2] - state[:, xy:xy + 2]) / self.dt
+
+    def record_to(self, viewer: Any) -> None:
+        """The recording hook: give ``viewer`` (a Newton viewer: ``newton.viewer.ViewerUSD``, ``ViewerViser`` …)
+        the env's model, once, before :meth:`record_frame` logs its worlds; an env without a Newton scene is
+        refused by name."""
+        if self.scene is None:
+            raise ValueError(f"the {self.kind} env has no Newton scene to record or show (the ANYmal env has one)")
+        viewer.set_model(self.scene.model)
+
+    def record_frame(self, viewer: Any) -> None:
+        """Log every world as it is now into ``viewer`` (within its ``begin_frame`` / ``end_frame``), after
+        :meth:`record_to`."""
+        viewer.log_state(self.scene.state)
 
     @abstractmethod
     def reset(self) -> TensorDict:

@@ -68,8 +68,7 @@ class PointMassEnv(SkillEnv):
     """
 
     kind = "pointmass"
-    position_field = "pos"
-    heading_field = None
+    base_heading = None
     scene = None  # no Newton scene: nothing to record to USD
 
     def __init__(
@@ -99,6 +98,7 @@ class PointMassEnv(SkillEnv):
         # The velocity before step's clip of each action to ±1 and cap of the speed at max_speed.
         self.action_meaning = ActionMeaning("velocity", (0.0,) * dim, self.max_speed)
         self.state_slices = {"pos": slice(0, dim)} | ({"vel": slice(dim, 2 * dim)} if state_velocity else {})
+        self.base_position, self.base_velocity = self.state_slices["pos"], self.state_slices.get("vel")
         self.pos = torch.zeros(num_envs, dim, device=device)
         self.start_pos = torch.zeros(num_envs, dim, device=device)
         self.vel = torch.zeros(num_envs, dim, device=device)
@@ -118,7 +118,7 @@ class PointMassEnv(SkillEnv):
         """:class:`PointMassSettings` as a dict: what a checkpoint stores to rebuild this env."""
         return dataclasses.asdict(self.cfg)
 
-    def set_skill_sampler(self, fn: SkillHook) -> None:
+    def set_skill_hook(self, fn: SkillHook) -> None:
         """Install the skill hook; it draws for every world now and for the reset worlds after each step."""
         self._skill_hook = fn
         fn(torch.ones(self.num_envs, dtype=torch.bool, device=self.device), self.skill)

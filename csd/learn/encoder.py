@@ -23,22 +23,18 @@ from torch.nn.utils.parametrizations import spectral_norm
 
 from csd.learn.mlp import mlp_forward
 
-INPUT_FIELDS = {"xy": ("base_pos", "pos"), "velocity": ("base_lin_vel", "vel")}
-"""Per ``encoder_input``: the state field it reads, by the ANYmal env's name or the point mass's."""
-
-
-def encoder_columns(encoder_input: str, state_slices: dict[str, slice]) -> tuple[int, int] | None:
-    """(start, stop) of the state columns an encoder reads, ``None`` for the whole state."""
+def encoder_columns(encoder_input: str, base_position: slice, base_velocity: slice | None) -> tuple[int, int] | None:
+    """(start, stop) of the state columns an encoder reads, ``None`` for the whole state, from where the env's state
+    holds the base position and linear velocity (``SkillEnv.base_position``, ``SkillEnv.base_velocity``)."""
     if encoder_input == "full":
         return None
-    if encoder_input not in INPUT_FIELDS:
-        raise ValueError(f"SkillConfig.encoder_input: unknown {encoder_input!r}; known: full, {', '.join(INPUT_FIELDS)}")
-    for name in INPUT_FIELDS[encoder_input]:
-        if name in state_slices:
-            s = state_slices[name]
-            return (s.start, s.start + 2) if encoder_input == "xy" else (s.start, s.stop)
-    raise ValueError(f"SkillConfig.encoder_input: {encoder_input!r} reads the state field "
-                     f"{' or '.join(INPUT_FIELDS[encoder_input])}, which this env's state ({', '.join(state_slices)}) lacks")
+    if encoder_input == "xy":
+        return base_position.start, base_position.start + 2
+    if encoder_input != "velocity":
+        raise ValueError(f"SkillConfig.encoder_input: unknown {encoder_input!r} (SkillConfig checks its choices)")
+    if base_velocity is None:
+        raise ValueError("SkillConfig.encoder_input: 'velocity' reads the base velocity, which this env's state lacks")
+    return base_velocity.start, base_velocity.stop
 
 
 class _Columns(nn.Module):

@@ -263,7 +263,7 @@ class SkillPPO(PPO):
                 loss_dict = self._update_fast(states, next_states, skills)
             else:
                 loss_dict = self._update_stock(states, next_states, skills)
-        loss_dict["intrinsic_reward"], loss_dict["extrinsic_reward"] = intrinsic, extrinsic
+        loss_dict["weighted_intrinsic_reward"], loss_dict["extrinsic_reward"] = intrinsic, extrinsic
         return loss_dict
 
     def _update_stock(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:

@@ -48,7 +48,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import torch
 from tqdm import tqdm
 
 from csd.checks import check_device, writable_folder
@@ -90,7 +89,7 @@ def run(options: ProfileOptions, build_runner: RunnerFactory, cfg: EnvConfig | T
     the runners ``build_runner`` builds.
 
     ``cfg``: the env settings (an :class:`EnvConfig`) or a whole training config whose env, network
-    and update settings are profiled.
+    and update settings are profiled (training too, with its own method unless ``options.method`` names another).
     """
     num_envs, steps, device, fmt = options.num_envs, options.steps, options.device, options.format
     out, method, iterations = options.out, options.method, options.iterations
@@ -139,12 +138,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"world counts (default: {' '.join(map(str, NUM_ENVS['cuda']))}; "
                         f"{' '.join(map(str, NUM_ENVS['cpu']))} on the CPU)")
     p.add_argument("--steps", type=int, default=50, help="policy steps measured per world count")
-    p.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu",
-                   help="warp/torch device (default: cuda:0 when present, else cpu)")
+    p.add_argument("--device", default="auto", help="warp/torch device: cuda:N, cpu, or auto (CUDA when present, "
+                   "else the CPU; default: auto)")
     p.add_argument("--format", choices=("table", "markdown", "json"), default="table",
                    help="aligned text, Markdown tables (as docs/PERFORMANCE.md quotes them) or JSON")
     p.add_argument("--out", default=None, help="also write the report to this file")
-    p.add_argument("--config", default=None, help="run config.json (a TrainConfig) whose settings to profile")
+    p.add_argument("--config", default=None, help="a run's config.json (a TrainConfig): profile its env and its "
+                   "training (its method, unless --method names another)")
     p.add_argument("--method", choices=METHODS, default=None,
                    help="also profile full training iterations with this skill-discovery objective")
     p.add_argument("--iterations", type=int, default=3,

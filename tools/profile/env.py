@@ -26,7 +26,7 @@ def profile_env(cfg: EnvConfig, device: str, steps: int, warmup: int = 3, top: i
         reset_peak_memory(device)
     env = AnymalEnv(cfg, skill_dim=2, device=device)
     actions = torch.zeros(env.num_envs, env.num_actions, device=device)
-    stream_ctx = env._on_stream
+    stream_ctx = env.warp_stream
 
     def env_step() -> None:
         env.step(actions)

@@ -14,7 +14,7 @@ import torch
 
 from csd import metrics
 from csd.checks import existing_file, writable_folder
-from csd.config import report_cpu_defaults
+from csd.config import report_cpu_defaults, resolve_device
 from csd.env.registry import policy_dt
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.evaluation import coverage as cov
@@ -22,12 +22,13 @@ from train.evaluation import goal as gl
 from train.evaluation import speed as sp
 from train.evaluation.compare import Comparison, compare, summary_table, training_curves
 from train.evaluation.export import export_run
-from train.evaluation.loading import (CPU_MAX_WORLDS, load_run, open_run, require_latent_space, resolve_device,
-                                     shipped_policy)
+from train.evaluation.loading import CPU_MAX_WORLDS, load_run, open_run, require_latent_space
 from train.evaluation.rollouts import recording
 from train.run_dir import CURVE_TAGS
 
 RECORD_SUFFIXES = (".usd", ".usda", ".usdc")
+COMPARE_OUT = "eval-compare"
+"""``csd eval compare``'s output folder unless ``--out`` names one."""
 
 
 def _options(cls: type, args: argparse.Namespace, **given):
@@ -41,7 +42,7 @@ def _out(args: argparse.Namespace, default: Path | None = None) -> Path:
     the checkpoint are checked first, so a wrong one leaves no folder behind, and the folders it makes
     are noted in ``args.made_folders`` for :func:`_command` to remove again after an error."""
     if getattr(args, "device", None):
-        resolve_device(args.device)
+        resolve_device(args.device, name="--device")
     for checkpoint in [args.checkpoint] if getattr(args, "checkpoint", None) else getattr(args, "checkpoints", []):
         existing_file(checkpoint, "checkpoint")
     folder = Path(args.out) if args.out else default or Path(args.checkpoint).resolve().parent / "eval"
@@ -63,7 +64,7 @@ def _command(func: Callable[[argparse.Namespace], None]) -> Callable[[argparse.N
                 raise ValueError(f"--record {record}: a USD file name ends in {', '.join(RECORD_SUFFIXES)}")
             writable_folder(Path(record).resolve().parent, "--record", create=False)
         if getattr(args, "trajectories", 0) is None:
-            kind = torch.device(resolve_device(args.device)).type
+            kind = torch.device(resolve_device(args.device, name="--device")).type
             args.trajectories = sp.TRAJECTORIES[kind]
             if kind == "cpu":
                 report_cpu_defaults(f"csd eval {args.eval_command} on the CPU", {"--trajectories": args.trajectories})
@@ -98,9 +99,9 @@ def _coverage(args: argparse.Namespace) -> None:
 
 
 def _goal(args: argparse.Namespace) -> None:
-    if args.checkpoint is None:
-        args.checkpoint = shipped_policy()
-        args.out = args.out or "eval-goal"
+    if args.steps is not None and args.goal_time is not None:
+        raise ValueError("--steps and --goal-time both set how long each goal is tracked (--steps: all the goals of "
+                         "a world together); give one")
     loaded = read_checkpoint(args.checkpoint)
     cfg = run_config(loaded, args.checkpoint)
     require_latent_space(cfg, args.checkpoint)
@@ -118,7 +119,7 @@ def _goal(args: argparse.Namespace) -> None:
     run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world, loaded)
     with recording(args.record, run) as rec:
         tracking = _options(gl.GoalTracking, args, goal_time=steps_per_goal * run.dt)
-        r = gl.evaluate_goal(run, out, goals(run.env.heading_field is not None), tracking, rec)
+        r = gl.evaluate_goal(run, out, goals(run.env.base_heading is not None), tracking, rec)
     s = r["summary"]
     err = "-" if s["final_error_mean"] is None else f"{s['final_error_mean']:.3f} m"
     print(f"goal: success {s['success_rate']:.1%}, final error {err}, overshoots {s['overshoots_mean']:.2f}, "
@@ -126,7 +127,7 @@ def _goal(args: argparse.Namespace) -> None:
 
 
 def _compare(args: argparse.Namespace) -> None:
-    out = _out(args, Path("eval-compare"))
+    out = _out(args, Path(COMPARE_OUT))
     compare(args.checkpoints, args.labels, out, _options(Comparison, args))
 
 
@@ -171,13 +172,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev_sub = ev.add_subparsers(dest="eval_command", required=True)
     trajectories = f"(default: {sp.TRAJECTORIES['cuda']}; {sp.TRAJECTORIES['cpu']} on the CPU)"
 
-    def common(p: argparse.ArgumentParser, checkpoint: bool = True, shipped: bool = False) -> None:
+    def common(p: argparse.ArgumentParser, checkpoint: bool = True, out: str = "<run>/eval") -> None:
         if checkpoint:
-            p.add_argument("--checkpoint", required=not shipped,
-                           help="checkpoint file (model_<k>.pt of a run, or an exported inference.pt)"
-                                + ("; default: the shipped Ours 2-D ANYmal-C policy, with --out eval-goal" if shipped else ""))
+            p.add_argument("--checkpoint", required=True,
+                           help="checkpoint file (model_<k>.pt of a run, or an exported inference.pt)")
         p.add_argument("--device", default="auto", help="cuda:N, cpu, or auto (default: auto)")
-        p.add_argument("--out", default=None, help="output folder (default: <run>/eval)")
+        p.add_argument("--out", default=None, help=f"output folder (default: {out})")
         p.add_argument("--num-envs", type=int, default=None,
                        help=f"parallel worlds (default: one per rollout, up to the run's num_envs; {CPU_MAX_WORLDS} on CPU)")
         p.add_argument("--steps", type=int, default=None, help="policy steps per rollout (default: the run's episode)")
@@ -205,7 +205,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_coverage)
 
     p = ev_sub.add_parser("goal", help="zero-shot goal tracking with z_des = φ(s_des) − φ(s_t)")
-    common(p, shipped=True)
+    common(p)
     record(p)
     p.add_argument("--goals", default=None, help="CSV file with header x,y or x,y,yaw (default: a ring of goals)")
     p.add_argument("--sequence", action="store_true", help="the file's goals are one sequence for one world")
@@ -217,7 +217,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--goal-extent", type=float, default=gl.GOAL_EXTENT,
                    help=f"random goals within this distance of the spawn (and beyond {gl.GOAL_MIN_DISTANCE} m) [m] "
                         f"(default: {gl.GOAL_EXTENT:g})")
-    p.add_argument("--goal-time", type=float, default=None, help="seconds per goal (default: one training episode)")
+    p.add_argument("--goal-time", type=float, default=None,
+                   help="seconds per goal (default: one training episode; --steps instead: the steps of all a world's "
+                        "goals)")
     p.add_argument("--switch", choices=("time", "reach"), default="time",
                    help="next goal after --goal-time, or as soon as the current one is reached (default: time)")
     p.add_argument("--open-loop", action="store_true", help="keep z_des from the step a goal becomes active")
@@ -236,7 +238,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="also compare_xy.png: every run's coverage XY paths on one fixed, shared axis scale")
     p.add_argument("--xy-extent", type=float, default=None,
                    help="± axis limit of compare_xy.png [m] (default: the farthest any run got from the origin, rounded up)")
-    common(p, checkpoint=False)
+    common(p, checkpoint=False, out=COMPARE_OUT)
     p.set_defaults(func=_compare)
 
     p = ev_sub.add_parser("curves", help="mean and max travelled distance over training, from the runs' logs")

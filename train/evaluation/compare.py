@@ -27,7 +27,7 @@ SUMMARY_COLUMNS: dict[str, str] = {
     "episode/fall_fraction": "falls",
     CURVE_TAGS[0]: "distance [m]",
     "Policy/mean_std": "action std",
-    "Skill/intrinsic_reward": "r_int",
+    "Skill/weighted_intrinsic_reward": "w·r_int",
     "Skill/extrinsic_reward": "r_ext",
     "episode_reward/joint_vel_limits": "joint_vel_limits",
     "Skill/skill_error": "skill_error",

@@ -6,33 +6,19 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-import torch
 from rsl_rl.models import MLPModel
 from torch import nn
 
-import csd
-from csd.checks import check_device
-from csd.config import TrainConfig
+from csd.config import COMMAND_LINE, TrainConfig, resolve, resolve_device
 from csd.env.contract import SkillEnv
 from csd.env.registry import DEFAULT_KIND
 from csd.env.skills import SkillPrior
-from csd.learn.objectives import objective_class, skill_prior
+from csd.learn.objectives import Objective, objective_class, skill_prior
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import SkillRunner, build_run
 
 CPU_MAX_WORLDS = 64
 """Default cap on parallel worlds on the CPU (on CUDA the cap is the run's ``num_envs``)."""
-
-SHIPPED_POLICY = Path(csd.__file__).resolve().parent / "policies" / "anymal_c_ours_2d.pt"
-"""The inference-only checkpoint of Ours 2-D on the ANYmal-C that ships with csd (``csd eval goal``'s default)."""
-
-
-def shipped_policy() -> Path:
-    """:data:`SHIPPED_POLICY`, or a ValueError that says what to pass instead when this install lacks it."""
-    if not SHIPPED_POLICY.is_file():
-        raise ValueError(f"no --checkpoint given, and this install has no shipped policy ({SHIPPED_POLICY}); "
-                         "pass --checkpoint with a run's model_<k>.pt or an exported inference.pt")
-    return SHIPPED_POLICY
 
 
 @dataclass
@@ -41,10 +27,11 @@ class LoadedRun:
 
     Attributes:
         path: the checkpoint file (``None``: an untrained policy, :func:`untrained_run`).
-        config: the run's resolved :class:`TrainConfig`.
+        config: the run's resolved :class:`TrainConfig`, with the worlds and episodes of :attr:`env`.
         env: the env (``num_envs`` worlds, episodes of ``env.max_episode_length`` steps).
         actor: the policy (``actor(obs)`` is the deterministic action).
         encoder: the method's encoder (φ for ours, lsd and metra).
+        objective: the method, as the runner computes its reward (N: the steps of :attr:`env`'s episodes).
         device: torch (and warp) device.
         iteration: training iterations of the checkpoint.
     """
@@ -54,6 +41,7 @@ class LoadedRun:
     env: SkillEnv
     actor: MLPModel
     encoder: nn.Module
+    objective: Objective
     device: str
     iteration: int
 
@@ -82,15 +70,13 @@ class LoadedRun:
 
     @property
     def position_columns(self) -> tuple[int, int]:
-        s = self.env.state_slices[self.env.position_field]
+        s = self.env.base_position
         return s.start, s.stop
 
     @property
     def quat_columns(self) -> tuple[int, int] | None:
-        if self.env.heading_field is None:
-            return None
-        s = self.env.state_slices[self.env.heading_field]
-        return s.start, s.stop
+        s = self.env.base_heading
+        return None if s is None else (s.start, s.stop)
 
     @property
     def policy_dim(self) -> int:
@@ -106,12 +92,6 @@ class LoadedRun:
                 "device": self.device, "num_envs": int(self.env.num_envs), "dt": self.dt}
 
 
-def resolve_device(device: str) -> str:
-    if device == "auto":
-        return "cuda:0" if torch.cuda.is_available() else "cpu"
-    return check_device(device, "--device")
-
-
 def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
     """A ValueError naming the method unless the run's φ is a latent space to invert (goal tracking, export)."""
     method = cfg.objective.method
@@ -123,22 +103,23 @@ def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
 
 def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: int | None, kind: str,
            settings: dict) -> tuple[TrainConfig, SkillEnv, SkillRunner]:
-    """The run's config with ``num_envs`` worlds and episodes of ``episode_length`` steps (defaults: the run's), an
-    env of ``kind`` and a runner of untrained networks on it (:func:`train.skill_runner.build_run`)."""
-    device = resolve_device(device)
+    """The run's config (a stored run's: :func:`csd.config.resolve` resolves its device alone) with ``num_envs``
+    worlds and episodes of ``episode_length`` steps (defaults: the run's), an env of ``kind`` and a runner of
+    untrained networks on it (:func:`train.skill_runner.build_run`)."""
     n = int(num_envs if num_envs is not None else cfg.env.num_envs)
     length = int(episode_length if episode_length is not None else cfg.env.episode_length)
     if n <= 0 or length <= 0:
         raise ValueError(f"--num-envs and --steps must be > 0, got {n} and {length}")
     env_cfg = dataclasses.replace(cfg.env, num_envs=n, episode_length=length)
-    cfg = dataclasses.replace(cfg, env=env_cfg, device=device)
-    runner = build_run(cfg, device, kind=kind, settings=settings)
+    cfg = resolve(dataclasses.replace(cfg, env=env_cfg, device=device), {"device": COMMAND_LINE}, stored=True).config
+    runner = build_run(cfg, kind=kind, settings=settings)
     return cfg, runner.env, runner
 
 
 def _loaded(path: Path | None, cfg: TrainConfig, env: SkillEnv, runner: SkillRunner, iteration: int) -> LoadedRun:
     runner.alg.eval_mode()
-    return LoadedRun(path, cfg, env, runner.alg.get_policy(), runner.alg.encoder, cfg.device, iteration)
+    alg = runner.alg
+    return LoadedRun(path, cfg, env, alg.get_policy(), alg.encoder, alg.objective, cfg.device, iteration)
 
 
 def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None = None,
@@ -163,7 +144,7 @@ def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: i
              loaded: dict | None = None) -> LoadedRun:
     """:func:`load_run` with as many worlds as rollouts (capped by the run's ``num_envs``, or by
     :data:`CPU_MAX_WORLDS` on the CPU) unless ``num_envs`` is given (``loaded``: the checkpoint as already read)."""
-    device = resolve_device(device)
+    device = resolve_device(device, name="--device")
     loaded = read_checkpoint(checkpoint) if loaded is None else loaded
     if num_envs is None:
         cap = run_config(loaded, checkpoint).env.num_envs if device != "cpu" else CPU_MAX_WORLDS

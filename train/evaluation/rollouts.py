@@ -30,17 +30,17 @@ class UsdRecorder:
         from newton.viewer import ViewerUSD
 
         self.path = Path(path)
-        self.scene = run.env.scene
+        self.env = run.env
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.viewer = ViewerUSD(str(path), fps=max(1, round(1.0 / run.dt)), num_frames=None)
-            self.viewer.set_model(self.scene.model)
+            self.env.record_to(self.viewer)
         except Exception as e:
             raise ValueError(f"--record {path}: cannot write the USD file: {e}") from e
 
     def frame(self, time: float) -> None:
         self.viewer.begin_frame(time)
-        self.viewer.log_state(self.scene.state)
+        self.env.record_frame(self.viewer)
         self.viewer.end_frame()
 
     def close(self) -> None:
@@ -162,9 +162,10 @@ def base_xy(run: LoadedRun, states: np.ndarray) -> np.ndarray:
 
 
 def base_velocity(run: LoadedRun, r: Rollout) -> np.ndarray:
-    """(N, T + 1, k) [m/s]: the ANYmal's base linear velocity (base frame), the point mass's finite-differenced velocity."""
-    if "base_lin_vel" in run.env.state_slices:
-        return _columns(r.states, run.env.state_slices["base_lin_vel"])
+    """(N, T + 1, k) [m/s]: the base's linear velocity as the state holds it (``SkillEnv.base_velocity``: the ANYmal's,
+    in its base frame), else the position's finite differences."""
+    if run.env.base_velocity is not None:
+        return _columns(r.states, run.env.base_velocity)
     p = _columns(r.states, run.position_columns)
     v = np.zeros_like(p)
     v[:, 1:] = (p[:, 1:] - p[:, :-1]) / r.dt

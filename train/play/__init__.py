@@ -37,12 +37,12 @@ class Session:
 
     def __init__(self, cfg: PlayConfig) -> None:
         check_viewer(cfg)
-        run, objective = open_policy(cfg)
-        self.cfg, self.scene = cfg, run.env.scene
-        self.player = Player(run, objective, Controls.of(cfg))
+        run = open_policy(cfg)
+        self.cfg, self.env = cfg, run.env
+        self.player = Player(run, Controls.of(cfg))
         self.viewer = make_viewer(cfg, fps=max(1, round(1.0 / run.dt)))
         try:
-            self.viewer.set_model(self.scene.model)
+            self.env.record_to(self.viewer)
             suit_legged_robots(self.viewer)
             self.viewer.set_world_offsets((cfg.spacing, cfg.spacing, 0.0))
             offsets = world_offsets(self.viewer, run.env.num_envs)
@@ -77,7 +77,7 @@ class Session:
         base = p.base_positions()
         if stepped is not None:
             self.trails.step(base, stepped.restarted)
-        self.viewer.log_state(self.scene.state)
+        self.env.record_frame(self.viewer)
         self.trails.draw()
         self.goals.draw(p.goal().cpu().numpy() if p.controls.mode == "goal" else None, base)
         if self.labels is not None:

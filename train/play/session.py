@@ -17,10 +17,7 @@ from tensordict import TensorDict
 from csd.config import TrainConfig
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
-from csd.learn.objectives import Objective, make_objective
-from train.checkpoint import read_checkpoint, run_config
-from train.evaluation.loading import (SHIPPED_POLICY, LoadedRun, load_run, require_latent_space, resolve_device,
-                                      untrained_run)
+from train.evaluation.loading import LoadedRun, load_run, require_latent_space, untrained_run
 
 
 @dataclass(frozen=True)
@@ -55,26 +52,21 @@ PLOTS = {"base speed [m/s]": "speed", "r_int": "intrinsic_reward", "distance to 
 """The live plots and the :class:`Telemetry` field each shows."""
 
 
-def open_policy(cfg: PlayConfig) -> tuple[LoadedRun, Objective]:
-    """The run ``cfg`` plays (``--checkpoint``, else the shipped policy, else an untrained Ours 2-D policy, said on
-    stderr) with ``cfg.num_envs`` worlds, and its objective as it trained (r_int scales with its episodes)."""
-    device = resolve_device(cfg.device)
+def open_policy(cfg: PlayConfig) -> LoadedRun:
+    """The run ``cfg`` plays (``--checkpoint``, else an untrained Ours 2-D policy, said on stderr) with
+    ``cfg.num_envs`` worlds."""
     length = cfg.episode_length or None
-    path = Path(cfg.checkpoint) if cfg.checkpoint else SHIPPED_POLICY if SHIPPED_POLICY.is_file() else None
+    path = Path(cfg.checkpoint) if cfg.checkpoint else None
     if path is None:
-        print(f"csd play: no --checkpoint given and this install has no shipped policy ({SHIPPED_POLICY.name}): "
-              "playing an untrained policy", file=sys.stderr)
-        trained = TrainConfig()
-        run = untrained_run(trained, device, cfg.num_envs, length)
+        print("csd play: no --checkpoint given: playing an untrained policy", file=sys.stderr)
+        run = untrained_run(TrainConfig(), cfg.device, cfg.num_envs, length)
     else:
-        loaded = read_checkpoint(path)
-        trained = run_config(loaded, path)
-        run = load_run(path, device, cfg.num_envs, length, loaded=loaded)
+        run = load_run(path, cfg.device, cfg.num_envs, length)
     if run.env.scene is None:
         raise ValueError(f"{path} is a {run.env.kind} run; csd play shows the Newton scene of the ANYmal env")
     if cfg.mode == "goal":
         require_latent_space(run.config, path or "the untrained policy")
-    return run, make_objective(trained.objective, trained.env.episode_length)
+    return run
 
 
 class Player:
@@ -86,8 +78,8 @@ class Player:
     closes the loop), the goal from each world's spawn. Discrete skills: ``skill_index``, or world i's i mod K.
     """
 
-    def __init__(self, run: LoadedRun, objective: Objective, controls: Controls) -> None:
-        self.run, self.objective, self.controls = run, objective, controls
+    def __init__(self, run: LoadedRun, controls: Controls) -> None:
+        self.run, self.objective, self.controls = run, run.objective, controls
         self.env = run.env
         self.prior = run.prior
         self.has_heading = run.skill_dim == 3 and run.quat_columns is not None
@@ -95,8 +87,6 @@ class Player:
                                                run.quat_columns if self.has_heading else None, run.radius,
                                                run.prior.distribution == "sphere")
                                 if run.latent_space else None)
-        velocity = self.env.state_slices.get("base_lin_vel")
-        self._velocity = (velocity.start, velocity.start + 2) if velocity is not None else None
         self.steps = 0
         self.z = torch.zeros(self.env.num_envs, run.skill_dim, device=run.device)
         """The skills in the observations the policy acted on at the last step, float (N, d)."""
@@ -158,10 +148,7 @@ class Player:
             after = extras["next_state"]
             r_int = self.objective.intrinsic_reward(self.objective.embed(self.run.encoder, state, after), z)
             p0 = self.run.position_columns[0]
-            if self._velocity is not None:
-                speed = torch.linalg.vector_norm(after[:, self._velocity[0]:self._velocity[1]], dim=1)
-            else:
-                speed = torch.linalg.vector_norm(after[:, p0:p0 + 2] - state[:, p0:p0 + 2], dim=1) / self.run.dt
+            speed = torch.linalg.vector_norm(self.env.planar_velocity(state, after), dim=1)
             distance = (float(torch.linalg.vector_norm(after[:, p0:p0 + 2] - self.goal()[:, :2], dim=1).mean())
                         if self.controls.mode == "goal" else None)
         self.steps += 1
