@@ -362,12 +362,20 @@ def test_set_skills_holds_the_skills_through_resets():
     assert torch.equal(obs["skill"], z) and torch.equal(env.reset()["skill"], z)
 
 
-def test_the_actions_are_the_joint_position_targets_they_declare(env):
-    """``action_meaning`` is what the PD loop tracks: q_target = offset + scale · action, canonical order."""
+def test_the_pd_loop_drives_newtons_joints_to_the_targets_the_actions_declare():
+    """``action_meaning`` is what the PD loop tracks: in free fall (spawned 2 m up, no contact for the 0.42 s of the
+    test) each of Newton's joints, read through the scene's canonical index map, settles at
+    offset + scale · action, from the nominal pose 0.1 to 0.3 rad away (the legs swing about it for 0.4 s)."""
+    env = _env(num_envs=2, spawn_height=2.0)
     meaning = env.action_meaning
     assert meaning.target == "joint_position" and meaning.scale == env.cfg.control.action_scale
-    assert meaning.offset == tuple(float(q) for q in env.scene.robot.nominal_q)
-    a = torch.rand(env.num_envs, 12, generator=torch.Generator().manual_seed(5)) * 2 - 1
-    env.step(a)
-    torch.testing.assert_close(wp.to_torch(env.d.q_target), torch.tensor(meaning.offset) + meaning.scale * a,
-                               rtol=0.0, atol=1e-6)
+    g = torch.Generator().manual_seed(5)
+    a = (torch.rand(2, 12, generator=g) * 0.4 + 0.2) * torch.where(torch.rand(2, 12, generator=g) < 0.5, -1.0, 1.0)
+    target = torch.tensor(meaning.offset) + meaning.scale * a
+    joints = lambda: wp.to_torch(env.scene.joint_q_2d)[:, wp.to_torch(env.scene.joint_q_index).long()]  # noqa: E731
+    assert (joints() - target).abs().min() > 0.09
+    for _ in range(21):
+        env.step(a)
+    torch.testing.assert_close(wp.to_torch(env.d.q_target), target, rtol=0.0, atol=1e-6)
+    assert float(wp.to_torch(env.d.contact_force).abs().max()) == 0.0  # still falling: nothing but the PD acts
+    torch.testing.assert_close(joints(), target, rtol=0.0, atol=0.02)

@@ -13,9 +13,12 @@ from tools import gains
 @pytest.mark.slow
 def test_measure_reports_a_standing_robot_and_terms_that_sum_to_r_ext():
     base = EnvConfig(num_envs=2)
-    m = gains.measure(dataclasses.replace(base, control=dataclasses.replace(base.control, actuator="dc")), steps=6,
+    # 24 steps: the robot has dropped from its 0.6 m spawn onto its feet (the stance is read over the last 8).
+    m = gains.measure(dataclasses.replace(base, control=dataclasses.replace(base.control, actuator="dc")), steps=24,
                       device="cpu")
-    assert 0.3 < m["base height [m]"] < 0.7 and m["knee sag [rad]"] >= 0.0
+    # kp 150 holds the stance near 0.51 m (docs/TRAINING.md); a robot still falling reads above, one whose knees
+    # give way as kp 40's do (0.44 m, 0.53 rad of sag) below.
+    assert 0.48 < m["base height [m]"] < 0.56 and 0.0 < m["knee sag [rad]"] < 0.2
     assert 0.0 <= m["share > 7.5 rad/s"] <= 1.0 and m["|q̇| p50 [rad/s]"] <= m["|q̇| p99 [rad/s]"]
     assert m["r_ext per step"] == pytest.approx(sum(m[f"{t} per step"] for t in TERMS), rel=1e-5, abs=1e-7)
     assert m["r_ext per step"] < 0.0  # random actions cost more than a few seconds of feet air time earn

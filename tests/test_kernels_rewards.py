@@ -147,8 +147,10 @@ def test_undesirable_behaviour_lowers_every_term() -> None:
     buf.step(_random_state(rng), q_index, qd_index, q_nom)
     t = buf.terms.numpy()
     for name in TERMS:
-        if name != "feet_air_time":
-            assert np.all(t[:, TERMS.index(name)] <= 0), name
+        if name != "feet_air_time":  # the one reward: air time beyond its target scores above 0
+            # Never above 0, and below it in some world of random (so, somewhere undesirable) states: a term
+            # stuck at 0 fails.
+            assert np.all(t[:, TERMS.index(name)] <= 0) and np.any(t[:, TERMS.index(name)] < 0), name
 
 
 def test_inactive_and_non_finite_terms_score_zero() -> None:

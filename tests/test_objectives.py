@@ -341,16 +341,23 @@ def test_each_method_draws_from_its_prior(method, prior, distribution, width, ra
     assert (p.distribution, p.width, p.radius) == (distribution, width, pytest.approx(radius))
 
 
-def test_encoder_inputs_select_the_named_state_columns():
+def test_encoder_inputs_select_the_columns_the_env_contract_declares():
+    from csd.env.anymal import AnymalEnv
+    from csd.env.pointmass import PointMassEnv, PointMassSettings
     from kernels.observations import STATE_FIELDS, slices
 
-    anymal = slices(STATE_FIELDS)
-    assert encoder_columns("full", anymal) is None
-    assert encoder_columns("xy", anymal) == (anymal["base_pos"].start, anymal["base_pos"].start + 2)
-    assert encoder_columns("velocity", anymal) == (anymal["base_lin_vel"].start, anymal["base_lin_vel"].stop)
-    assert encoder_columns("velocity", {"pos": slice(0, 2), "vel": slice(2, 4)}) == (2, 4)
-    with pytest.raises(ValueError, match="encoder_input.*vel"):
-        encoder_columns("velocity", {"pos": slice(0, 2)})
+    named = slices(STATE_FIELDS)  # what the ANYmal's state kernel packs where
+    assert (AnymalEnv.base_position, AnymalEnv.base_heading, AnymalEnv.base_velocity) == (
+        named["base_pos"], named["base_quat"], named["base_lin_vel"])
+    for env in (AnymalEnv, PointMassEnv(2, settings=PointMassSettings(dim=3, state_velocity=True))):
+        position, velocity = env.base_position, env.base_velocity
+        assert encoder_columns("full", position, velocity) is None
+        assert encoder_columns("xy", position, velocity) == (position.start, position.start + 2)
+        assert encoder_columns("velocity", position, velocity) == (velocity.start, velocity.stop)
+    bare = PointMassEnv(2)
+    assert bare.base_velocity is None
+    with pytest.raises(ValueError, match="encoder_input: 'velocity' reads the base velocity"):
+        encoder_columns("velocity", bare.base_position, bare.base_velocity)
     encoder = SkillEncoder(7, 2, (8,), columns=(3, 5))
     s = torch.randn(4, 7)
     torch.testing.assert_close(encoder(s), encoder.mlp(s[:, 3:5]))

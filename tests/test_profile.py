@@ -39,27 +39,21 @@ def test_profile_json_on_cpu(tmp_path, capsys):
     assert p["num_envs"] == 2
     assert set(p["stages"]) == STAGES
     assert all(s["ms_per_step"] >= 0 and s["us_per_step_per_world"] >= 0 for s in p["stages"].values())
+    # The stages, each timed on its own, add up to the step timed whole (within the clock's own overhead).
     total = sum(s["ms_per_step"] for s in p["stages"].values())
     assert abs(total - p["total_ms_per_step"]) <= 0.1 * p["total_ms_per_step"]
-    assert abs(sum(s["share"] for s in p["stages"].values()) - total / p["total_ms_per_step"]) < 1e-9
     assert p["raw_env_steps_per_s"] > 0 and p["env_steps_per_s"] > 0
-    assert p["env_over_raw"] == p["env_steps_per_s"] / p["raw_env_steps_per_s"]
     assert 1 <= p["solver_iterations"] <= C.SceneConfig().solver_iterations
     t = p["train"]
     assert t["method"] == "lsd" and t["fast_update"] and t["steps_per_iteration"] == 3
     assert t["update_path"] == "fast"  # CUDA graphs are CUDA-only
     assert t["physics_over_raw"] is None  # physics is split into pd, solver and contacts off CUDA
     assert set(t["stages"]) == TRAIN_STAGES
-    for s in t["stages"].values():
-        assert s["ms_per_iteration"] >= 0 and s["ms_per_step"] >= 0 and s["us_per_step_per_world"] >= 0
-        assert s["ms_per_step"] * 3 == pytest.approx(s["ms_per_iteration"])
+    assert all(s["ms_per_iteration"] >= 0 for s in t["stages"].values())
     total = sum(s["ms_per_iteration"] for s in t["stages"].values())
     assert abs(total - t["total_ms_per_iteration"]) <= 0.1 * t["total_ms_per_iteration"]
-    assert sum(s["share"] for s in t["stages"].values()) == pytest.approx(total / t["total_ms_per_iteration"])
     assert t["train_env_steps_per_s"] > 0
     assert 1 <= t["solver_iterations"] <= C.SceneConfig().solver_iterations
-    assert t["train_over_raw"] == pytest.approx(t["train_env_steps_per_s"] / p["raw_env_steps_per_s"])
-    assert t["ms_per_iteration"] == pytest.approx(1e3 * 2 * 3 / t["train_env_steps_per_s"])
     # The runner's own phase clock, read over the same unsynchronised iterations: both phases ran, and
     # together they lie inside the iteration (its progress bar and episode means are outside them).
     assert t["collection_ms_per_iteration"] > 0 and t["learning_ms_per_iteration"] > 0
@@ -106,6 +100,28 @@ def _markdown_tables(text: str) -> dict[str, list[list[str]]]:
         elif line.startswith("|") and not line.startswith("|:---"):
             tables[title].append([c.strip() for c in line.strip("|").split("|")])
     return tables
+
+
+def test_the_report_derives_its_ratios_and_per_step_times_from_the_measurements():
+    """A profile of chosen numbers, against the values worked out by hand."""
+    from tools.profile.report import Profile, TrainProfile
+
+    train = TrainProfile("ours", True, "fast", 24, 3, train_steps_per_s=2e4, total_ms_per_iteration=120.0,
+                         stages_ms_per_iteration={"physics": 96.0, "act": 24.0}, peak_mem_bytes_per_world=None,
+                         solver_iterations=3.0, phases_ms_per_iteration={"collection": 100.0, "learning": 20.0})
+    d = Profile(num_envs=1024, device="cuda:0", raw_steps_per_s=1e5, env_steps_per_s=5e4, total_ms=4.0,
+                stages_ms={"pd": 1.0, "solver": 3.0}, kernels=[], peak_mem_bytes_per_world=None, solver_iterations=2.0,
+                train=train).to_dict()
+    assert d["env_over_raw"] == pytest.approx(0.5)
+    assert d["stages"]["solver"] == pytest.approx({"ms_per_step": 3.0, "us_per_step_per_world": 3e3 / 1024,
+                                                   "share": 0.75})
+    t = d["train"]
+    assert t["train_over_raw"] == pytest.approx(0.2)
+    assert t["ms_per_iteration"] == pytest.approx(1228.8)  # 1024 worlds × 24 steps at 20 000 steps/s
+    assert t["total_ms_per_step"] == pytest.approx(5.0)
+    assert t["stages"]["physics"] == pytest.approx({"ms_per_iteration": 96.0, "ms_per_step": 4.0,
+                                                    "us_per_step_per_world": 4e3 / 1024, "share": 0.8})
+    assert t["physics_over_raw"] == pytest.approx(4.0 / 10.24)  # raw: 1024 worlds at 1e5 steps/s, 10.24 ms
 
 
 def test_markdown_report_carries_the_json_numbers():

@@ -108,7 +108,7 @@ def resolve(cfg: TrainConfig, given: Mapping[str, str] | None = None, *, stored:
         given = {path: COMMAND_LINE for path, _, _ in differences(TrainConfig(), cfg) if path != "overrides"}
     source = given.get("device", COMMAND_LINE)
     device = resolve_device(cfg.device, local_rank,
-                            "--device" if source == COMMAND_LINE else f"TrainConfig.device (from {source})")
+                            "TrainConfig.device" + ("" if source == COMMAND_LINE else f" (from {source})"))
     notes: list[str] = []
     if not stored:
         presets = [(f"--variant {cfg.variant}", variant_preset(cfg.env, cfg.variant))]
