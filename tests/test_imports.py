@@ -278,3 +278,44 @@ def test_relative_imports_resolve_to_their_package(tmp_path):
     (tmp_path / "tools" / "eval" / "speed.py").write_text("from ..runner import train\n")
     (tmp_path / "tools" / "runner.py").write_text("from train import runner\n")
     assert violations(tmp_path) == ["tools/runner.py:1 imports train"]
+
+
+def field_names() -> set[str]:
+    """The names of every field of the envs' observation groups (the ANYmal's kernels' layouts, the point mass's
+    state, with its velocity)."""
+    from csd.env.pointmass import PointMassEnv, PointMassSettings
+    from kernels.observations import CRITIC_FIELDS, POLICY_FIELDS, STATE_FIELDS
+
+    names = {name for fields in (POLICY_FIELDS, CRITIC_FIELDS, STATE_FIELDS) for name, _ in fields}
+    # "actions" is also what every policy outputs (an exported file's output name), not only the field of the last ones.
+    names -= {"actions"}
+    return names | set(PointMassEnv(1, settings=PointMassSettings(state_velocity=True)).state_slices)
+
+
+def field_mentions(root: Path, names: set[str]) -> list[str]:
+    """``"<file>:<line> names <field>"`` for every string literal of a module outside csd/env and kernels/ (the env
+    side and the kernels that pack its observations) that is one of ``names``."""
+    found = []
+    for package in ("csd", "tools", "train"):
+        for path in sorted((root / package).rglob("*.py")):
+            if path.is_relative_to(root / "csd" / "env"):
+                continue
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.Constant) and node.value in names:
+                    found.append(f"{path.relative_to(root).as_posix()}:{node.lineno} names {node.value}")
+    return found
+
+
+def test_no_module_outside_the_env_side_names_an_observation_field():
+    """The learning side, evaluation, play and the tools read what the env contract says the columns mean
+    (``SkillEnv.base_position`` …), never a field by its name."""
+    found = field_mentions(REPO, field_names())
+    assert not found, "\n".join(found)
+
+
+def test_a_planted_field_name_is_reported(tmp_path):
+    (tmp_path / "train" / "evaluation").mkdir(parents=True)
+    (tmp_path / "train" / "evaluation" / "speed.py").write_text('def v(env):\n    return env.state_slices["base_lin_vel"]\n')
+    (tmp_path / "csd" / "env").mkdir(parents=True)
+    (tmp_path / "csd" / "env" / "anymal.py").write_text('FIELD = "base_lin_vel"\n')
+    assert field_mentions(tmp_path, field_names()) == ["train/evaluation/speed.py:2 names base_lin_vel"]

@@ -76,7 +76,8 @@ def test_compare_xy_draws_every_run_on_one_shared_scale(tmp_path, capsys):
                             objective=C.ObjectiveConfig(method=method, encoder_epochs=1, encoder_mini_batches=1,
                                                         ensemble_size=2),
                             ppo=C.PPOConfig(actor_hidden=(8,), critic_hidden=(8,), num_steps_per_env=4,
-                                            num_learning_epochs=1, num_mini_batches=1))
+                                            num_learning_epochs=1, num_mini_batches=1),
+                            env=C.EnvConfig(num_envs=4, episode_length=6))
         train(cfg, env=PointMassEnv(4, episode_length=6, skill_dim=4 if method == "cassi" else 2))
         checkpoints.append(str(tmp_path / method / "model_1.pt"))
 

@@ -21,17 +21,17 @@ def test_the_performance_guide_names_every_stage_the_profile_reports(repo_root):
 
 
 def test_profile_json_on_cpu(tmp_path, capsys):
-    """The env's profile and, with --method, training's, from one run (the env part is the same without it)."""
+    """The env's profile and, with a run's --config, training's with its method, from one run."""
     cfg = C.TrainConfig(
-        objective=C.ObjectiveConfig(encoder_epochs=2, encoder_mini_batches=2),
+        objective=C.ObjectiveConfig(method="lsd", encoder_epochs=2, encoder_mini_batches=2),
         ppo=C.PPOConfig(actor_hidden=(16,), critic_hidden=(16,), num_steps_per_env=3, num_learning_epochs=2,
                         num_mini_batches=2),
     )
     config = tmp_path / "config.json"
     config.write_text(json.dumps(C.to_dict(cfg)))
     out = tmp_path / "reports" / "profile.json"  # a folder that does not exist yet
-    argv = ["--device", "cpu", "--num-envs", "2", "--steps", "3", "--config", str(config), "--method", "lsd",
-            "--iterations", "1", "--format", "json", "--out", str(out)]
+    argv = ["--device", "cpu", "--num-envs", "2", "--steps", "3", "--config", str(config), "--iterations", "1",
+            "--format", "json", "--out", str(out)]
     assert main(["profile", *argv]) == 0
     report = json.loads(out.read_text())
     assert json.loads(capsys.readouterr().out) == report

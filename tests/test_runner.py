@@ -287,6 +287,14 @@ def test_resume_with_no_flags_continues_the_run_with_its_own_config(tmp_path, po
     assert len(json.loads((run / "resumes.json").read_text())) == 1
 
 
+def test_iterations_0_writes_the_run_s_records_and_says_it_trained_nothing(tmp_path, point_mass_cli, capsys):
+    run = tmp_path / "run"
+    assert main(["train", *FLAGS, "--iterations", "0", "--run-dir", str(run)]) == 0
+    assert f"nothing to train (--iterations 0): {run} holds the run's config.json, git.json and networks.txt" in \
+        capsys.readouterr().out
+    assert C.load(C.TrainConfig, run / "config.json").iterations == 0 and not list(run.glob("model_*.pt"))
+
+
 def test_a_flag_that_changes_the_run_is_refused_on_resume_by_name(tmp_path, point_mass_cli, capsys):
     run = tmp_path / "run"
     assert main(["train", *FLAGS, "--iterations", "2", "--run-dir", str(run)]) == 0
