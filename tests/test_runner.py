@@ -18,7 +18,7 @@ import torch.multiprocessing as mp
 from csd import config as C
 from csd.env.pointmass import PointMassEnv, PointMassSettings
 from csd.env.skills import SkillSampler
-from train.cli import build_parser, main
+from train.cli import main
 from csd.config import QUICK_CPU, variant_preset
 from train.runner import SkillRunner, train
 from train.skill_runner import build_run

@@ -6,7 +6,8 @@ a starting point that the fields given override: the variant's (:func:`variant_p
 wins, and is reported in one line (:attr:`Resolved.notes`). The fields given are the flags on the command line
 and, of a ``--config`` file, the fields its own variant's preset sets otherwise (:func:`overrides_of`: what the
 run that wrote it was given); every other value of a file is a starting point too. A stored run's config (a
-resume, an evaluation) is the run: only its device resolves.
+resume, an evaluation) is the run: only its device resolves. The resolved config names its device (``auto``
+resolved), as the configs Isaac Lab dumps into a run's log do.
 """
 
 from __future__ import annotations
@@ -81,6 +82,10 @@ def describe(path: str, value: Any, source: str = COMMAND_LINE) -> str:
     return f"{path} {shown} (from {source})"
 
 
+def _flags(values: Mapping[str, Any]) -> str:
+    return " ".join(flag_text(path.split(".")[-1], value) for path, value in values.items())
+
+
 @dataclass(frozen=True)
 class Resolved:
     """A resolved config (a concrete device, the presets applied) and the lines that say what was overridden."""
@@ -111,23 +116,19 @@ def resolve(cfg: TrainConfig, given: Mapping[str, str] | None = None, *, stored:
                             "TrainConfig.device" + ("" if source == COMMAND_LINE else f" (from {source})"))
     notes: list[str] = []
     if not stored:
-        presets = [(f"--variant {cfg.variant}", variant_preset(cfg.env, cfg.variant))]
-        quick = quick_cpu and cfg.device == "auto" and device == "cpu"
-        if quick:
-            presets.append(("the quick CPU run", QUICK_CPU))
-        for name, values in presets:
+        # (name in messages, {path: value}, what the note opens with where the preset is said even unoverridden);
+        # a robot's defaults go first.
+        presets = [(f"--variant {cfg.variant}", variant_preset(cfg.env, cfg.variant), None)]
+        if quick_cpu and cfg.device == "auto" and device == "cpu":
+            presets.append(("the quick CPU run", QUICK_CPU, "no CUDA device: a quick CPU run"))
+        for name, values, opening in presets:
             cfg, applied = preset(cfg, values, given)
             over = [(path, _value(cfg, path)) for path in values if path in given and _value(cfg, path) != values[path]]
-            sets = " ".join(flag_text(path.split(".")[-1], value) for path, value in values.items())
-            line = ""
+            parts = [] if opening is None else [opening + (f" with {_flags(applied)}" if applied else "")]
             if over:
-                line = (f"{', '.join(describe(path, now, given[path]) for path, now in over)} "
-                        f"override{'s' if len(over) == 1 else ''} {name}, which sets {sets}")
-            if name == "the quick CPU run":
-                shown = " ".join(flag_text(path.split(".")[-1], value) for path, value in applied.items())
-                line = "; ".join(filter(None, ["no CUDA device: a quick CPU run" + (f" with {shown}" if shown else ""),
-                                               line]))
-            if line:
-                notes.append(line)
+                parts.append(f"{', '.join(describe(path, now, given[path]) for path, now in over)} "
+                             f"override{'s' if len(over) == 1 else ''} {name}, which sets {_flags(values)}")
+            if parts:
+                notes.append("; ".join(parts))
         cfg = replace(cfg, overrides=overrides_of(cfg))
     return Resolved(replace(cfg, device=device), tuple(notes))
