@@ -66,7 +66,8 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
     """Train (or resume) a run; returns its run directory.
 
     ``env=None`` builds the ANYmal-C env of ``cfg``; a given ``env`` (e.g. :class:`csd.env.pointmass.PointMassEnv`)
-    is used as it is, once ``cfg`` is known to describe it (:func:`train.skill_runner.build_run`). Under torchrun (WORLD_SIZE > 1) every rank trains its own worlds with seed ``cfg.seed + RANK``; rank 0 writes.
+    is used as it is, once ``cfg`` is known to describe it (:func:`train.skill_runner.build_run`). Under torchrun
+    (WORLD_SIZE > 1) every rank trains its own worlds with seed ``cfg.seed + RANK``; rank 0 writes.
 
     ``resume``: a checkpoint, read and checked before anything is built; ``cfg`` must be its run's config
     but for the :data:`RESUMABLE` fields (:func:`resumed_config`), and the run directory is the
