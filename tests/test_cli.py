@@ -49,7 +49,8 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
 
     run = tmp_path / "run"
     argv = ["train", "--device", "cpu", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run),
-            "--num-steps-per-env", "8", "--num-learning-epochs", "2", "--encoder-epochs", "2"]
+            "--num-steps-per-env", "8", "--num-learning-epochs", "2", "--encoder-epochs", "2", "--actor-hidden", "16",
+            "--critic-hidden", "16", "--encoder-hidden", "16"]
     assert main(argv) == 0
     cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
     assert cfg.env.num_envs == 8 and cfg.iterations == 2
