@@ -49,14 +49,15 @@ def test_csd_train_on_the_anymal_env_writes_a_loadable_checkpoint(tmp_path, caps
 
     run = tmp_path / "run"
     argv = ["train", "--device", "cpu", "--num-envs", "8", "--iterations", "2", "--run-dir", str(run),
-            "--num-steps-per-env", "8", "--num-learning-epochs", "2", "--encoder-epochs", "2"]
+            "--num-steps-per-env", "8", "--num-learning-epochs", "2", "--encoder-epochs", "2", "--actor-hidden", "16",
+            "--critic-hidden", "16", "--encoder-hidden", "16"]
     assert main(argv) == 0
     cfg = from_dict(TrainConfig, json.loads((run / "config.json").read_text()))
     assert cfg.env.num_envs == 8 and cfg.iterations == 2
     assert json.loads((run / "git.json").read_text())["revision"]
     ckpt = run / "model_2.pt"
     assert ckpt.is_file()
-    runner = build_run(cfg, "cpu")
+    runner = build_run(cfg)
     runner.load(ckpt)
     assert runner.current_learning_iteration == 2
     saved = torch.load(ckpt, weights_only=False)

@@ -39,16 +39,16 @@ class Session:
     def __init__(self, cfg: PlayConfig, player: Player | None = None) -> None:
         check_viewer(cfg)
         if player is None:
-            player = Player(*open_policy(cfg), Controls.of(cfg))
+            player = Player(open_policy(cfg), Controls.of(cfg))
         run = player.run
-        self.cfg, self.scene, self.player = cfg, run.env.scene, player
+        self.cfg, self.env, self.player = cfg, run.env, player
         self.kind = "video" if cfg.video else cfg.viewer
         """The viewer: ``cfg.viewer``'s, or ``video``: the headless one of ``--video``."""
         self.viewer = make_viewer(cfg, fps=max(1, round(1.0 / run.dt)))
         self.caption = [describe_policy(run)]
         """What the worlds show, in words: the policy, then what they are asked to do (the title of the page)."""
         try:
-            offsets = show_worlds(self.viewer, self.scene, cfg.spacing)
+            offsets = show_worlds(self.viewer, self.env, cfg.spacing)
             self.trails = Trails(self.viewer, offsets, run.dt, self.player.base_positions())
             self.goals = GoalMarkers(self.viewer, offsets)
             frame_worlds(self.viewer, offsets)
@@ -84,7 +84,7 @@ class Session:
         base = p.base_positions()
         if stepped is not None:
             self.trails.step(base, stepped.restarted)
-        self.viewer.log_state(self.scene.state)
+        self.env.record_frame(self.viewer)
         self.trails.draw()
         goal = p.goal().cpu().numpy() if p.controls.mode == "goal" else None
         self.goals.draw(goal, base)

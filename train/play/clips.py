@@ -45,8 +45,9 @@ class TrainingClips:
         clip_cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, num_envs=cfg.video_envs))
         device = str(env.device)
         clip_env = build_env(clip_cfg, device, runner.alg.skill_prior.width, env.kind, env.settings())
-        self.run = LoadedRun(run_dir, clip_cfg, clip_env, runner.alg.get_policy(), runner.alg.encoder, device, 0)
-        player = Player(self.run, runner.alg.objective, Controls(mode="spread"))
+        self.run = LoadedRun(run_dir, clip_cfg, clip_env, runner.alg.get_policy(), runner.alg.encoder,
+                             runner.alg.objective, device, 0)
+        player = Player(self.run, Controls(mode="spread"))
         self.session = Session(PlayConfig(video=str(rd.clip(run_dir, 0)), num_envs=cfg.video_envs, device=device,
                                           mode="spread"), player)
         self._devices = [torch.device(device).index or 0] if torch.device(device).type == "cuda" else []

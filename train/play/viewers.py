@@ -131,13 +131,13 @@ def suit_legged_robots(viewer) -> None:
         setattr(viewer, option, False)
 
 
-def show_worlds(viewer, scene, spacing: float) -> np.ndarray:
-    """Give ``viewer`` the Newton ``scene``'s model, its worlds ``spacing`` [m] apart, with the display options of
-    :func:`suit_legged_robots`; where it draws each world's origin, float (N, 3) [m]."""
-    viewer.set_model(scene.model)
+def show_worlds(viewer, env, spacing: float) -> np.ndarray:
+    """Give ``viewer`` the ``env``'s worlds (its recording hook), ``spacing`` [m] apart, with the display options
+    of :func:`suit_legged_robots`; where it draws each world's origin, float (N, 3) [m]."""
+    env.record_to(viewer)
     suit_legged_robots(viewer)
     viewer.set_world_offsets((spacing, spacing, 0.0))
-    return world_offsets(viewer, scene.world_count)
+    return world_offsets(viewer, env.num_envs)
 
 
 def world_offsets(viewer, world_count: int) -> np.ndarray:
