@@ -20,7 +20,7 @@ class RunConstants:
     base_com: [m] base COM in the base body frame.
     action_scale [rad per unit action], kp [N·m/rad], kd [N·m·s/rad]: the PD loop; saturation_effort [N·m],
     effort_limit [N·m], motor_velocity_limit [rad/s] (inf: an ideal drive, clipped at ±effort_limit only):
-    the drive's torque–speed curve.
+    (12,) float32 each, canonical order, each joint's drive's torque–speed curve.
     dt: [s] policy step.
     contact_threshold: [N] a contact group touches the ground above this force.
     weights: (len(rewards.TERMS),) float32, ``rewards.weight_vector(...)``: magnitude × dt, 0 = term off.
@@ -40,9 +40,9 @@ class RunConstants:
     action_scale: wp.float32
     kp: wp.float32
     kd: wp.float32
-    saturation_effort: wp.float32
-    effort_limit: wp.float32
-    motor_velocity_limit: wp.float32
+    saturation_effort: wp.array(dtype=wp.float32)
+    effort_limit: wp.array(dtype=wp.float32)
+    motor_velocity_limit: wp.array(dtype=wp.float32)
     dt: wp.float32
     contact_threshold: wp.float32
     weights: wp.array(dtype=wp.float32)

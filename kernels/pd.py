@@ -52,9 +52,9 @@ def _pd_torques(
         t = m.kp * (q_target_in[w, j] - joint_q_in[w, qi]) - m.kd * qd
         # The DC motor's torque-speed curve (Isaac Lab's DCMotor._clip_effort). An infinite velocity
         # limit makes qd / limit 0, so the same lines give the ideal drive's flat ±effort_limit.
-        speed = qd / m.motor_velocity_limit
-        hi = wp.clamp(m.saturation_effort * (1.0 - speed), 0.0, m.effort_limit)
-        lo = wp.clamp(m.saturation_effort * (-1.0 - speed), -m.effort_limit, 0.0)
+        speed = qd / m.motor_velocity_limit[j]
+        hi = wp.clamp(m.saturation_effort[j] * (1.0 - speed), 0.0, m.effort_limit[j])
+        lo = wp.clamp(m.saturation_effort[j] * (-1.0 - speed), -m.effort_limit[j], 0.0)
         t = wp.clamp(t, lo, hi)
         joint_f_out[w, qdi] = t
         tau_out[w, j] = t
@@ -64,7 +64,7 @@ def pd_torques(m: RunConstants, d) -> None:
     """Joint torques ``τ = clip(kp (q* − q) − kd q̇, τ_min(q̇), τ_max(q̇))``, a DC motor's limits:
 
     ``τ_max = clip(τ_sat (1 − q̇/q̇_max), 0, τ_lim)``, ``τ_min = clip(τ_sat (−1 − q̇/q̇_max), −τ_lim, 0)``
-    with τ_sat = ``m.saturation_effort``, τ_lim = ``m.effort_limit``, q̇_max = ``m.motor_velocity_limit``.
+    with joint j's τ_sat = ``m.saturation_effort[j]``, τ_lim = ``m.effort_limit[j]``, q̇_max = ``m.motor_velocity_limit[j]``.
     Beyond ±q̇_max the motor can only brake. q̇_max = inf is the ideal drive, τ ∈ [−τ_lim, τ_lim].
 
     Args:

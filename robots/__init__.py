@@ -1,10 +1,12 @@
-"""Robot descriptions as frozen data, the registry that names them, and where their authored USD lies."""
+"""Robot descriptions as frozen data (:mod:`robots.spec`), the registry that names them, and where their authored
+USD lies."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from robots.anymal_c import ANYMAL_C, Body, Collision, Joint, Robot
+from robots.anymal_c import ANYMAL_C
+from robots.spec import Body, Collision, Drive, Joint, Leg, Robot, Source
 
 ROBOTS: dict[str, Robot] = {"anymal_c": ANYMAL_C}
 USD_DIR = Path(__file__).resolve().parent
@@ -23,4 +25,5 @@ def usd_files(name: str, folder: Path = USD_DIR) -> tuple[Path, Path]:
     return folder / f"{name}.usda", folder / f"{name}_scene.usda"
 
 
-__all__ = ["ANYMAL_C", "ROBOTS", "USD_DIR", "Body", "Collision", "Joint", "Robot", "get_robot", "usd_files"]
+__all__ = ["ANYMAL_C", "ROBOTS", "USD_DIR", "Body", "Collision", "Drive", "Joint", "Leg", "Robot", "Source",
+           "get_robot", "usd_files"]

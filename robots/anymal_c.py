@@ -15,101 +15,10 @@ limits and nominal angles.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from robots.spec import Body, Collision, Drive, Joint, Leg, Robot, Source
 
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
-
-
-@dataclass(frozen=True)
-class Collision:
-    """One collision primitive in its body's frame.
-
-    ``kind`` "box" uses ``size`` (full side lengths [m]); "cylinder" uses ``radius`` and ``length``
-    [m] along the primitive's local z; "sphere" uses ``radius``. ``source_link`` names the URDF link
-    the primitive came from.
-    """
-
-    kind: Literal["box", "cylinder", "sphere"]
-    source_link: str
-    pos: Vec3
-    quat_wxyz: Quat
-    size: Vec3 = (0.0, 0.0, 0.0)
-    radius: float = 0.0
-    length: float = 0.0
-
-
-@dataclass(frozen=True)
-class Body:
-    """A rigid body: mass [kg], COM [m], inertia about the COM [kg·m²] as (Ixx, Iyy, Izz, Ixy, Ixz, Iyz),
-    and its frame's pose in the base frame at q = 0."""
-
-    name: str
-    mass: float
-    com: Vec3
-    inertia: tuple[float, float, float, float, float, float]
-    pos: Vec3
-    quat_wxyz: Quat
-    collisions: tuple[Collision, ...]
-
-
-@dataclass(frozen=True)
-class Actuator:
-    """A joint drive as a DC motor's torque–speed curve (Isaac Lab's ``DCMotorCfg``): the torque it can
-    give falls linearly from ``saturation_effort`` at rest to 0 at ``velocity_limit``, clipped to
-    ±``effort_limit``; past the velocity limit it can only brake. Torques [N·m], speed [rad/s]."""
-
-    name: str
-    saturation_effort: float
-    effort_limit: float
-    velocity_limit: float
-
-
-ANYDRIVE_3 = Actuator("ANYdrive 3", saturation_effort=120.0, effort_limit=80.0, velocity_limit=7.5)
+ANYDRIVE_3 = dict(saturation_effort=120.0, effort_limit=80.0, velocity_limit=7.5)
 """Isaac Lab's ANYdrive 3 (``ANYDRIVE_3_SIMPLE_ACTUATOR_CFG``, the same limits as its LSTM actuator net's)."""
-
-
-@dataclass(frozen=True)
-class Joint:
-    """A revolute joint about +X of its frame; limits [rad], effort [N·m], velocity [rad/s] (its drive's)."""
-
-    name: str
-    parent: str
-    child: str
-    pos0: Vec3
-    rot0_wxyz: Quat
-    rot1_wxyz: Quat
-    axis_sign: int
-    lower: float
-    upper: float
-    effort: float = ANYDRIVE_3.effort_limit
-    velocity: float = ANYDRIVE_3.velocity_limit
-
-
-@dataclass(frozen=True)
-class Robot:
-    """A legged robot: bodies (base first), joints, the canonical joint order, the nominal stance and the
-    drive of every joint."""
-
-    name: str
-    bodies: tuple[Body, ...]
-    joints: tuple[Joint, ...]
-    legs: tuple[str, ...]
-    joint_order: tuple[str, ...]
-    nominal_q: tuple[float, ...]
-    ground_friction: float
-    actuator: Actuator
-
-    @property
-    def base(self) -> Body:
-        return self.bodies[0]
-
-    def joint(self, name: str) -> Joint:
-        for j in self.joints:
-            if j.name == name:
-                return j
-        raise KeyError(f"robot {self.name!r} has no joint {name!r}")
 
 
 BODIES: tuple[Body, ...] = (
@@ -171,7 +80,7 @@ BODIES: tuple[Body, ...] = (
             Collision('cylinder', 'LF_shank_fixed', pos=(0.02, 0.0, 0.0), quat_wxyz=(0.5, 0.5, -0.5, -0.5), radius=0.06, length=0.04),
             Collision('box', 'LF_shank_fixed', pos=(0.02, -0.057499, 0.0), quat_wxyz=(0.5, 0.5, -0.5, -0.5), size=(0.114998, 0.0675, 0.04)),
             Collision('cylinder', 'LF_FOOT', pos=(0.01305, -0.08795, -0.168985), quat_wxyz=(0.7071067812, 0.0, 0.0, -0.7071067812), radius=0.0175, length=0.282504),
-            Collision('sphere', 'LF_FOOT', pos=(0.01305, -0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, -0.7071067812), radius=0.03),
+            Collision('sphere', 'LF_FOOT', pos=(0.01305, -0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, -0.7071067812), radius=0.03, name='foot'),
         ),
     ),
     Body(
@@ -209,7 +118,7 @@ BODIES: tuple[Body, ...] = (
             Collision('cylinder', 'RF_shank_fixed', pos=(0.02, 0.0, 0.0), quat_wxyz=(0.5, 0.5, 0.5, 0.5), radius=0.06, length=0.04),
             Collision('box', 'RF_shank_fixed', pos=(0.02, 0.057499, 0.0), quat_wxyz=(0.5, 0.5, 0.5, 0.5), size=(0.114998, 0.0675, 0.04)),
             Collision('cylinder', 'RF_FOOT', pos=(0.01305, 0.08795, -0.168985), quat_wxyz=(0.7071067812, 0.0, 0.0, 0.7071067812), radius=0.0175, length=0.282504),
-            Collision('sphere', 'RF_FOOT', pos=(0.01305, 0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, 0.7071067812), radius=0.03),
+            Collision('sphere', 'RF_FOOT', pos=(0.01305, 0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, 0.7071067812), radius=0.03, name='foot'),
         ),
     ),
     Body(
@@ -247,7 +156,7 @@ BODIES: tuple[Body, ...] = (
             Collision('cylinder', 'LH_shank_fixed', pos=(0.02, 0.0, 0.0), quat_wxyz=(0.5, 0.5, -0.5, -0.5), radius=0.06, length=0.04),
             Collision('box', 'LH_shank_fixed', pos=(0.02, 0.057499, 0.0), quat_wxyz=(0.5, 0.5, -0.5, -0.5), size=(0.114998, 0.0675, 0.04)),
             Collision('cylinder', 'LH_FOOT', pos=(0.01305, 0.08795, -0.168985), quat_wxyz=(0.7071067812, 0.0, 0.0, -0.7071067812), radius=0.0175, length=0.282504),
-            Collision('sphere', 'LH_FOOT', pos=(0.01305, 0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, -0.7071067812), radius=0.03),
+            Collision('sphere', 'LH_FOOT', pos=(0.01305, 0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, -0.7071067812), radius=0.03, name='foot'),
         ),
     ),
     Body(
@@ -285,7 +194,7 @@ BODIES: tuple[Body, ...] = (
             Collision('cylinder', 'RH_shank_fixed', pos=(0.02, 0.0, 0.0), quat_wxyz=(0.5, 0.5, 0.5, 0.5), radius=0.06, length=0.04),
             Collision('box', 'RH_shank_fixed', pos=(0.02, -0.057499, 0.0), quat_wxyz=(0.5, 0.5, 0.5, 0.5), size=(0.114998, 0.0675, 0.04)),
             Collision('cylinder', 'RH_FOOT', pos=(0.01305, -0.08795, -0.168985), quat_wxyz=(0.7071067812, 0.0, 0.0, 0.7071067812), radius=0.0175, length=0.282504),
-            Collision('sphere', 'RH_FOOT', pos=(0.01305, -0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, 0.7071067812), radius=0.03),
+            Collision('sphere', 'RH_FOOT', pos=(0.01305, -0.08795, -0.31547), quat_wxyz=(0.7071067812, 0.0, 0.0, 0.7071067812), radius=0.03, name='foot'),
         ),
     ),
 )
@@ -330,17 +239,27 @@ JOINTS: tuple[Joint, ...] = (
 )
 
 
-LEGS = ("LF", "RF", "LH", "RH")
+LEG_NAMES = ("LF", "RF", "LH", "RH")
 
 ANYMAL_C = Robot(
     name="anymal_c",
     bodies=BODIES,
     joints=JOINTS,
-    legs=LEGS,
-    joint_order=tuple(f"{leg}_{j}" for leg in LEGS for j in ("HAA", "HFE", "KFE")),
+    legs=tuple(Leg(leg, f"{leg}_HIP", f"{leg}_THIGH", f"{leg}_SHANK", (f"{leg}_HAA", f"{leg}_HFE", f"{leg}_KFE"), "foot")
+               for leg in LEG_NAMES),
+    # kp 150, kd 5 and armature 0.06 as Newton's ANYmal-C walking example (docs/TRAINING.md says why not the
+    # framework DC actuator's kp 40).
+    drives=(Drive(**ANYDRIVE_3, kp=150.0, kd=5.0, armature=0.06),) * 12,
     # Newton's ANYmal-C example and Isaac Lab's ANYMAL_C_CFG use this stance; feet at z = -0.51882 m.
     nominal_q=(0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 0.8),
+    # The lowest point of the foot spheres in that stance is 0.54882 m below the base origin.
+    touchdown_height=0.54882,
+    # Isaac Lab's ANYMAL_C_CFG spawn height, which the base_height term also pulls towards.
+    spawn_height=0.6,
+    base_height_target=0.6,
+    action_scale=0.5,
     # Isaac Lab's (Orbit's) default ground material, the paper's simulator.
     ground_friction=1.0,
-    actuator=ANYDRIVE_3,
+    source=Source("anymal_c_simple_description/urdf/anymal.urdf", "87b68511622f0f17e78d9ddca7d862f150a93fb4",
+                  "BSD-3-Clause, Copyright 2020 ANYbotics AG (robots/LICENSE.anymal_c)"),
 )

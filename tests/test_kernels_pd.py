@@ -41,17 +41,21 @@ def test_pd_torques_match_numpy_with_clipping(actuator: str) -> None:
     rng = np.random.default_rng(1)
     q_index, qd_index = _index_maps(rng)
     joint_q = rng.normal(size=(W, 19)).astype(np.float32)
-    # Speeds well past ±7.5 rad/s, where the DC motor can only brake.
+    # Speeds well past the velocity limits, where the DC motor can only brake.
     joint_qd = rng.normal(scale=8.0, size=(W, 18)).astype(np.float32)
     q_target = rng.normal(size=(W, 12)).astype(np.float32)
-    kp, kd, saturation, limit, vmax = 80.0, 2.0, 120.0, 80.0, 7.5
+    # Per-joint limits, as a robot whose knees are stronger than its hips (a Go2's) has.
+    kp, kd = 80.0, 2.0
+    saturation = rng.uniform(60.0, 140.0, 12).astype(np.float32)
+    limit = (saturation * rng.uniform(0.5, 0.9, 12)).astype(np.float32)
+    vmax = rng.uniform(5.0, 10.0, 12).astype(np.float32)
     joint_f = wp.array(np.full((W, 18), 123.0, np.float32), device=DEVICE)
     tau = wp.zeros((W, 12), dtype=wp.float32, device=DEVICE)
     m = RunConstants()
     m.q_index, m.qd_index = wp.array(q_index, device=DEVICE), wp.array(qd_index, device=DEVICE)
-    m.kp, m.kd, m.saturation_effort, m.effort_limit = kp, kd, saturation, limit
-    m.motor_velocity_limit = vmax if actuator == "dc" else np.inf
     a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
+    m.kp, m.kd, m.saturation_effort, m.effort_limit = kp, kd, a(saturation), a(limit)
+    m.motor_velocity_limit = a(vmax if actuator == "dc" else np.full(12, np.inf, np.float32))
     pd_torques(m, SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), q_target=a(q_target), joint_f=joint_f, tau=tau))
     qd = joint_qd[:, qd_index]
     raw = kp * (q_target - joint_q[:, q_index]) - kd * qd

@@ -128,10 +128,11 @@ def test_feet_at_nominal_stance(usd_model):
     body_q = fk(model, joints, dict(zip(ANYMAL_C.joint_order, ANYMAL_C.nominal_q, strict=True)))
     by_name = {b.name: b for b in ANYMAL_C.bodies}
     for leg in ANYMAL_C.legs:
-        # The foot is the shank's one sphere, in the shank's frame.
-        (foot,) = (c for c in by_name[f"{leg}_SHANK"].collisions if c.kind == "sphere")
-        centre = transform_matrix(body_q[bodies[f"{leg}_SHANK"]]) @ np.array([*foot.pos, 1.0])
-        np.testing.assert_allclose(centre[:3], FEET_NOMINAL[leg], atol=1e-4, err_msg=leg)
+        # The foot is the shank's collider of the leg's foot name, a sphere, in the shank's frame.
+        (foot,) = (c for c in by_name[leg.shank].collisions if c.name == leg.foot)
+        assert foot.kind == "sphere"
+        centre = transform_matrix(body_q[bodies[leg.shank]]) @ np.array([*foot.pos, 1.0])
+        np.testing.assert_allclose(centre[:3], FEET_NOMINAL[leg.name], atol=1e-4, err_msg=leg.name)
 
 
 def test_fk_matches_urdf_import(usd_model, shared_dir):

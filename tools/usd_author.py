@@ -26,7 +26,6 @@ from robots import USD_DIR, Body, Collision, Robot, get_robot, usd_files
 
 PHYSICS_HZ = 400
 GRAVITY = 9.81
-SPAWN_HEIGHT = 0.6
 
 
 def principal_inertia(inertia: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
@@ -84,8 +83,8 @@ def _collider(stage: Usd.Stage, path: Sdf.Path, c: Collision) -> Usd.Prim:
         gprim = UsdGeom.Cube.Define(stage, path)
         gprim.CreateSizeAttr(1.0)
         _set_pose(gprim.GetPrim(), c.pos, c.quat_wxyz, scale=c.size)
-    elif c.kind == "cylinder":
-        gprim = UsdGeom.Cylinder.Define(stage, path)
+    elif c.kind in ("cylinder", "capsule"):
+        gprim = (UsdGeom.Cylinder if c.kind == "cylinder" else UsdGeom.Capsule).Define(stage, path)
         gprim.CreateRadiusAttr(c.radius)
         gprim.CreateHeightAttr(c.length)
         gprim.CreateAxisAttr(UsdGeom.Tokens.z)
@@ -128,8 +127,8 @@ def _body(stage: Usd.Stage, root: str, body: Body, material: UsdShade.Material) 
     prim.AddAppliedSchema("NewtonMassAPI")
     prim.CreateAttribute("newton:inertia", Sdf.ValueTypeNames.DoubleArray).Set(list(body.inertia))
     for i, c in enumerate(body.collisions):
-        # The foot sphere gets a fixed name: the scene finds the foot shapes by it.
-        name = "foot" if c.kind == "sphere" else f"{c.kind}_{i:02d}"
+        # A named collider keeps its name: the scene finds a leg's foot by it.
+        name = c.name or f"{c.kind}_{i:02d}"
         _bind(_collider(stage, Sdf.Path(f"{root}/{body.name}/collisions/{name}"), c), material)
     return prim
 
@@ -164,7 +163,8 @@ def author_robot_stage(robot: Robot) -> Usd.Stage:
         joint.CreateUpperLimitAttr(math.degrees(j.upper))
         prim = joint.GetPrim()
         prim.AddAppliedSchema("NewtonJointAPI")
-        prim.CreateAttribute("newton:velocityLimit", Sdf.ValueTypeNames.Float).Set(math.degrees(j.velocity))
+        prim.CreateAttribute("newton:velocityLimit", Sdf.ValueTypeNames.Float).Set(
+            math.degrees(robot.drive(j.name).velocity_limit))
     return stage
 
 
@@ -185,7 +185,7 @@ def author_scene_layer(robot: Robot, robot_file: str) -> Sdf.Layer:
     UsdPhysics.CollisionAPI.Apply(ground.GetPrim())
     _bind(ground.GetPrim(), _material(stage, "/World/materials/ground", robot.ground_friction))
     ref = UsdGeom.Xform.Define(stage, f"/World/{robot.name}").GetPrim()
-    UsdGeom.Xformable(ref).AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(0.0, 0.0, SPAWN_HEIGHT))
+    UsdGeom.Xformable(ref).AddTranslateOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Vec3d(0.0, 0.0, robot.spawn_height))
     # The reference is added on a stage-less copy of the layer: an in-memory stage cannot resolve the
     # relative path and would warn while recomposing.
     layer = Sdf.Layer.CreateAnonymous(".usda")

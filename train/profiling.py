@@ -8,16 +8,17 @@ import dataclasses
 import torch
 
 from csd.checks import check_device
-from csd.config import TrainConfig, differences, load, report_cpu_defaults
+from csd.config import TrainConfig, differences, load, report_cpu_defaults, with_robot_defaults
 from tools import profile
 from train.runner import apply_variant
 from train.skill_runner import SkillRunner, build_run
 
 
 def build_runner(cfg: TrainConfig, device: str) -> SkillRunner:
-    """The run of ``cfg`` (its variant applied) on ``device`` as :func:`train.runner.train` builds it
+    """The run of ``cfg`` (its variant and its robot's defaults applied) on ``device`` as :func:`train.runner.train` builds it
     (:func:`train.skill_runner.build_run`), with no run directory."""
-    cfg = dataclasses.replace(apply_variant(cfg, {path for path, _, _ in differences(TrainConfig(), cfg)}), device=device)
+    given = {path for path, _, _ in differences(TrainConfig(), cfg)}
+    cfg = dataclasses.replace(with_robot_defaults(apply_variant(cfg, given), given), device=device)
     return build_run(cfg, device)
 
 

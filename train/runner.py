@@ -20,7 +20,8 @@ from typing import Any
 import torch
 
 from csd.checks import check_device, writable_folder
-from csd.config import EnvConfig, TrainConfig, differences, flag, flag_text, preset, report_cpu_defaults, to_dict
+from csd.config import (EnvConfig, TrainConfig, differences, flag, flag_text, preset, report_cpu_defaults, to_dict,
+                        with_robot_defaults)
 from csd.env.contract import SkillEnv
 from csd.env.registry import DEFAULT_KIND
 from train import run_dir as rd
@@ -132,7 +133,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
         given = {path for path, _, _ in differences(TrainConfig(), cfg)}
     cfg, device = _resolve_device(cfg, local_rank, given, quick=resume is None)
     if resume is None:  # a resumed run's config is the one its start resolved
-        cfg = apply_variant(cfg, given)
+        cfg = with_robot_defaults(apply_variant(cfg, given), given)
     if env is not None:
         # The config describes the run's env truthfully, so that its checkpoints rebuild that env.
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(

@@ -87,7 +87,7 @@ class SceneConfig:
     rows measured against both sizes are in docs/PERFORMANCE.md ("Contact and constraint buffers").
     """
 
-    robot: str = opt("anymal_c", "robot description name (see robots/)")
+    robot: str = opt("anymal_c", "the robot, one of robots/ (anymal_c, anymal_d, go2)")
     usd: str = opt("", "scene USD to load; empty = the robot's committed scene in robots/")
     solver_iterations: int = opt(10, "MuJoCo solver (Newton) iterations per substep")
     ls_iterations: int = opt(10, "MuJoCo line-search iterations per substep")
@@ -116,25 +116,27 @@ class ControlConfig:
 
     ``actuator`` "dc" (default) clips each PD torque to the drive's DC-motor torque–speed curve, as the
     paper's framework (Isaac Lab's ``DCMotor``; its ANYdrive 3 LSTM net clips to the same curve) does;
-    the numbers are the robot's (``robots/anymal_c.py``). A drive can then push a joint only a little
+    the numbers are each joint's drive's (``robots/``). A drive can then push a joint only a little
     past its velocity limit. "ideal" is a flat ±effort_limit clip at any speed, what csd did before.
 
-    Gains kp = 150 N·m/rad, kd = 5 N·m·s/rad (Newton's ANYmal-C walking example), not the framework DC
+    The gains, armature and action scale belong to the robot: the defaults here are the ANYmal-C's, and a run
+    takes its robot's own where no flag gives them (:func:`csd.config.robot.with_robot_defaults`). The
+    ANYmal-C's kp = 150 N·m/rad, kd = 5 N·m·s/rad (Newton's ANYmal-C walking example), not the framework DC
     actuator's kp = 40, which holds the knees' load at the nominal stance only by sagging until the shanks
     touch the ground (measured in docs/TRAINING.md, with tools/gains.py). The framework trains the ANYmal-C
     with its LSTM actuator net, which holds the stance; kp = 150 is the stiff PD that does the same here,
     and keeps the explicit 400 Hz PD loop well inside its stability bound (docs/TRAINING.md).
     """
 
-    action_scale: float = opt(0.5, "joint-position offset [rad] per unit action")
+    action_scale: float = opt(0.5, "joint-position offset [rad] per unit action; default: the robot's")
     substeps: int = opt(8, "physics substeps per policy step")
     sim_dt: float = opt(0.0025, "physics substep [s] (400 Hz)")
-    kp: float = opt(150.0, "PD stiffness [N·m/rad]")
-    kd: float = opt(5.0, "PD damping [N·m·s/rad]")
+    kp: float = opt(150.0, "PD stiffness [N·m/rad] of every joint; default: the robot's")
+    kd: float = opt(5.0, "PD damping [N·m·s/rad] of every joint; default: the robot's")
     actuator: Literal["dc", "ideal"] = opt(
         "dc", "joint drive: the robot's DC-motor torque–speed limit (Isaac Lab's DCMotor), or an ideal "
               "±effort-limit clip at any speed")
-    armature: float = opt(0.06, "joint armature [kg·m²] (reflected rotor inertia)")
+    armature: float = opt(0.06, "joint armature [kg·m²] (reflected rotor inertia); default: the robot's")
 
     def __post_init__(self) -> None:
         _check_fields(self)
@@ -154,17 +156,17 @@ class ControlConfig:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The vectorized ANYmal-C environment."""
+    """The vectorized legged-robot environment (its spawn and base-height target default to the robot's)."""
 
     num_envs: int = opt(4096, "parallel worlds (environments)")
     episode_length: int = opt(300, "policy steps per episode (of ControlConfig.dt each)")
     terminate_on_base_contact: bool = opt(True, "end an episode when the base touches the ground")
-    spawn_height: float = opt(0.6, "base height at reset [m]")
+    spawn_height: float = opt(0.6, "base height at reset [m]; default: the robot's")
     spawn_xy_range: float = opt(0.0, "uniform ± offset of the spawn xy [m]")
     spawn_yaw_range: float = opt(3.141592653589793, "uniform ± spawn yaw [rad]")
     joint_noise: float = opt(0.0, "uniform ± noise on the nominal joint angles at reset [rad]")
     contact_threshold: float = opt(1.0, "a contact group touches the ground above this normal force [N]")
-    base_height_target: float = opt(0.6, "base height the base_height term pulls towards [m]")
+    base_height_target: float = opt(0.6, "base height the base_height term pulls towards [m]; default: the robot's")
     air_time_target: float = opt(0.5, "feet air time that scores 0 in feet_air_time [s]")
     joint_vel_excess_max: float = opt(
         1.0, "cap on each joint's speed above its limit in joint_vel_limits [rad/s], as Isaac Lab and "

@@ -1,4 +1,4 @@
-"""The vectorized ANYmal-C environment: an rsl-rl ``VecEnv`` over N Newton worlds.
+"""The vectorized legged-robot environment (the ANYmal-C by default, any robot of ``robots/``): an rsl-rl ``VecEnv`` over N Newton worlds.
 
 Here the step's warp buffers (:class:`kernels.data.Data`) meet torch: every buffer is a warp array allocated
 once, and the torch tensors handed to rsl-rl are zero-copy views of them, bound once. (Outside the step warp
@@ -46,7 +46,7 @@ _CARRIED = ("actions", "prev_actions", "prev_joint_vel", "feet_air_time", "episo
 
 
 class AnymalEnv(SkillEnv):
-    """N ANYmal-C worlds on flat ground, stepped at 50 Hz with a 400 Hz PD loop.
+    """N worlds of one robot of ``robots/`` (``cfg.scene.robot``) on flat ground, stepped at 50 Hz with a 400 Hz PD loop.
 
     Args:
         cfg: environment configuration (scene, control, rewards, episodes).
@@ -98,15 +98,17 @@ class AnymalEnv(SkillEnv):
         m.q_nom = wp.array(robot.nominal_q, dtype=wp.float32, device=dev)
         m.base_com = wp.vec3(*s.model.body_com.numpy()[s.base_body].tolist())
         m.action_scale, m.kp, m.kd = c.action_scale, c.kp, c.kd
-        drive = robot.actuator
-        m.saturation_effort, m.effort_limit = drive.saturation_effort, drive.effort_limit
-        m.motor_velocity_limit = drive.velocity_limit if c.actuator == "dc" else math.inf
+        drives = robot.drives
+        m.saturation_effort = wp.array([d.saturation_effort for d in drives], dtype=wp.float32, device=dev)
+        m.effort_limit = wp.array([d.effort_limit for d in drives], dtype=wp.float32, device=dev)
+        m.motor_velocity_limit = wp.array([d.velocity_limit if c.actuator == "dc" else math.inf for d in drives],
+                                          dtype=wp.float32, device=dev)
         m.dt = self.dt
         m.contact_threshold = cfg.contact_threshold
         m.weights = wp.array(rewards.weight_vector(cfg.reward_terms, cfg.reward_weights, self.dt), dtype=wp.float32,
                              device=dev)
         m.base_height_target = cfg.base_height_target
-        m.joint_vel_limit = min(robot.joint(n).velocity for n in robot.joint_order)
+        m.joint_vel_limit = min(d.velocity_limit for d in drives)
         m.joint_vel_excess_max = cfg.joint_vel_excess_max or math.inf
         m.air_time_target = cfg.air_time_target
         m.max_episode_length = self.max_episode_length

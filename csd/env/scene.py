@@ -30,7 +30,8 @@ import newton
 from csd.checks import existing_file
 from csd.config import SceneConfig
 from kernels.contacts import accumulate_overflow, group_normal_force
-from kernels.layout import BASE_GROUP, CONTACT_GROUPS, FOOT_GROUPS, HIP_GROUPS, SHANK_GROUPS, THIGH_GROUPS
+from kernels.layout import (BASE_GROUP, CONTACT_GROUPS, FOOT_GROUPS, HIP_GROUPS, NUM_JOINTS, NUM_LEGS, SHANK_GROUPS,
+                            THIGH_GROUPS)
 from robots import Robot, get_robot
 
 ROBOTS_DIR = Path(__file__).resolve().parents[2] / "robots"
@@ -97,6 +98,9 @@ class Scene:
             raise ValueError(f"Scene: armature must be >= 0, got {armature}")
         self.cfg = cfg
         self.robot: Robot = get_robot(cfg.robot)
+        if len(self.robot.legs) != NUM_LEGS or len(self.robot.joints) != NUM_JOINTS:
+            raise ValueError(f"robot {self.robot.name!r}: csd drives {NUM_LEGS} legs, {NUM_JOINTS} joints; it has "
+                             f"{len(self.robot.legs)} legs, {len(self.robot.joints)} joints")
         self.usd_path = Path(cfg.usd) if cfg.usd else default_scene_usd(cfg.robot)
         self.world_count = world_count
         self.device = wp.get_device(device)
@@ -183,9 +187,9 @@ class Scene:
         self.body_ids: dict[str, int] = {body.name: body_ids[body.name] for body in self.robot.bodies}
         self.base_body = self.body_ids[self.robot.base.name]
         legs = self.robot.legs
-        self.hip_bodies = tuple(self.body_ids[f"{leg}_HIP"] for leg in legs)
-        self.thigh_bodies = tuple(self.body_ids[f"{leg}_THIGH"] for leg in legs)
-        self.shank_bodies = tuple(self.body_ids[f"{leg}_SHANK"] for leg in legs)
+        self.hip_bodies = tuple(self.body_ids[leg.hip] for leg in legs)
+        self.thigh_bodies = tuple(self.body_ids[leg.thigh] for leg in legs)
+        self.shank_bodies = tuple(self.body_ids[leg.shank] for leg in legs)
         self._joint_q_start_local = {n: b.joint_q_start[joint_ids[n]] for n in self.robot.joint_order}
         self._joint_qd_local = {n: b.joint_qd_start[joint_ids[n]] for n in self.robot.joint_order}
         self.newton_joint_order = tuple(
@@ -203,16 +207,18 @@ class Scene:
         for bodies, leg_groups in ((self.hip_bodies, HIP_GROUPS), (self.thigh_bodies, THIGH_GROUPS),
                                    (self.shank_bodies, SHANK_GROUPS)):
             group_of_body.update(zip(bodies, leg_groups, strict=True))
-        foot_of_shank = dict(zip(SHANK_GROUPS, FOOT_GROUPS, strict=True))
+        foot_of_shank = {shank: (foot, leg.foot) for shank, foot, leg in
+                         zip(SHANK_GROUPS, FOOT_GROUPS, self.robot.legs, strict=True)}
         groups = []
         for s in range(b.shape_count):
             g = group_of_body[b.shape_body[s]]
-            if g in foot_of_shank and b.shape_label[s].rsplit("/", 1)[-1] == "foot":
-                g = foot_of_shank[g]
+            if g in foot_of_shank and b.shape_label[s].rsplit("/", 1)[-1] == foot_of_shank[g][1]:
+                g = foot_of_shank[g][0]
             groups.append(g)
-        feet = sum(1 for g in groups if g in FOOT_GROUPS)
-        if feet != len(self.robot.legs):
-            raise ValueError(f"scene USD {self.usd_path}: expected one 'foot' sphere per shank, found {feet}")
+        feet = sorted({g for g in groups if g in FOOT_GROUPS})
+        if len(feet) != len(self.robot.legs) or sum(g in FOOT_GROUPS for g in groups) != len(feet):
+            named = ", ".join(f"{leg.shank}/{leg.foot}" for leg in self.robot.legs)
+            raise ValueError(f"scene USD {self.usd_path}: expected one foot collider per shank ({named})")
         return groups
 
     def _capacity(self, b: newton.ModelBuilder) -> tuple[int, int]:
