@@ -263,3 +263,5 @@ ANYMAL_C = Robot(
     source=Source("anymal_c_simple_description/urdf/anymal.urdf", "87b68511622f0f17e78d9ddca7d862f150a93fb4",
                   "BSD-3-Clause, Copyright 2020 ANYbotics AG (robots/LICENSE.anymal_c)"),
 )
+
+ROBOT = ANYMAL_C

@@ -1,7 +1,7 @@
 """The PD gains compared by what they do to the robot: the stance they hold, the joint speeds the first
 policy's random actions reach, and the reward balance those actions meet.
 
-    python -m tools.gains --kp 150 40 --kd 5 --actuator dc --num-envs 16
+    python -m tools.gains --robot anymal_c --kp 150 40 --kd 5 --actuator dc --num-envs 16
 
 For each gain pair, two rollouts of ``--steps`` policy steps from the reset pose: zero actions (the
 nominal stance; the base height and knee sag are read over the last third), and actions drawn from
@@ -20,16 +20,17 @@ import numpy as np
 import torch
 import warp as wp
 
-from csd.config import ControlConfig, EnvConfig
+from csd.config import ControlConfig, EnvConfig, SceneConfig, TrainConfig, with_robot_defaults
 from csd.env.anymal import AnymalEnv
+from kernels.layout import FOOT_GROUP0, FOOT_GROUPS
 from kernels.rewards import TERMS
 
 
 def _knee_columns(env: AnymalEnv) -> tuple[np.ndarray, np.ndarray]:
-    """(columns of the knees in ``joint_q``, their nominal angles [rad])."""
-    order = env.scene.robot.joint_order
-    knees = [i for i, name in enumerate(order) if name.endswith("_KFE")]
-    return env.scene.joint_q_index.numpy()[knees], np.asarray(env.scene.robot.nominal_q)[knees]
+    """(columns of the knees, each leg's last joint, in ``joint_q``, their nominal angles [rad])."""
+    robot = env.scene.robot
+    knees = [robot.joint_order.index(leg.joints[-1]) for leg in robot.legs]
+    return env.scene.joint_q_index.numpy()[knees], np.asarray(robot.nominal_q)[knees]
 
 
 def measure(cfg: EnvConfig, steps: int, device: str, seed: int = 0) -> dict[str, float]:
@@ -45,7 +46,11 @@ def measure(cfg: EnvConfig, steps: int, device: str, seed: int = 0) -> dict[str,
         if k >= steps - steps // 3:
             heights.append(joint_q[:, 2].mean().item())
             sags.append(np.abs(joint_q[:, knee_cols].cpu().numpy() - knee_nom).mean())
-    out = {"base height [m]": float(np.mean(heights)), "knee sag [rad]": float(np.mean(sags))}
+    env.scene.update_contacts()
+    force = wp.to_torch(env.scene.contact_force)
+    out = {"base height [m]": float(np.mean(heights)), "knee sag [rad]": float(np.mean(sags)),
+           "feet down": float((force[:, list(FOOT_GROUPS)] > cfg.contact_threshold).sum(1).float().mean()),
+           "other bodies down": float((force[:, :FOOT_GROUP0] > cfg.contact_threshold).sum(1).float().mean())}
 
     env.reset()
     gen = torch.Generator(device=device).manual_seed(seed)
@@ -80,19 +85,23 @@ def table(rows: dict[str, dict[str, float]]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m tools.gains", description=__doc__.split("\n\n")[0])
-    p.add_argument("--kp", type=float, nargs="+", default=[150.0, 40.0], help="PD stiffnesses [N·m/rad] to compare")
-    p.add_argument("--kd", type=float, default=ControlConfig.kd, help="PD damping [N·m·s/rad]")
+    p.add_argument("--robot", default=SceneConfig.robot, help="the robot, one of robots/ (default: %(default)s)")
+    p.add_argument("--kp", type=float, nargs="+", default=None, help="PD stiffnesses [N·m/rad] to compare "
+                   "(default: the robot's)")
+    p.add_argument("--kd", type=float, default=None, help="PD damping [N·m·s/rad] (default: the robot's)")
     p.add_argument("--actuator", choices=get_args(get_type_hints(ControlConfig)["actuator"]), nargs="+", default=["dc"], help="drive models to compare")
     p.add_argument("--num-envs", type=int, default=16, help="worlds")
     p.add_argument("--steps", type=int, default=150, help="policy steps of each rollout")
     p.add_argument("--device", default="cpu", help="cpu or cuda:N")
     args = p.parse_args(argv)
-    base = EnvConfig(num_envs=args.num_envs)
+    base = with_robot_defaults(TrainConfig(env=EnvConfig(num_envs=args.num_envs, scene=SceneConfig(robot=args.robot))),
+                               given=()).env
+    kd = base.control.kd if args.kd is None else args.kd
     rows = {}
     for actuator in args.actuator:
-        for kp in args.kp:
-            control = dataclasses.replace(base.control, kp=kp, kd=args.kd, actuator=actuator)
-            rows[f"kp {kp:g}, kd {args.kd:g}, {actuator}"] = measure(
+        for kp in args.kp or [base.control.kp]:
+            control = dataclasses.replace(base.control, kp=kp, kd=kd, actuator=actuator)
+            rows[f"{args.robot}: kp {kp:g}, kd {kd:g}, {actuator}"] = measure(
                 dataclasses.replace(base, control=control), args.steps, args.device)
     print(table(rows))
     return 0

@@ -194,14 +194,19 @@ def author_scene_layer(robot: Robot, robot_file: str) -> Sdf.Layer:
     return layer
 
 
+def robot_usd_texts(robot: Robot, robot_file: str) -> tuple[str, str]:
+    """The text of ``<robot>.usda`` and of the scene that references it as ``robot_file``."""
+    # Keep the stage referenced while exporting: its root layer dies with it.
+    robot_stage = author_robot_stage(robot)
+    return robot_stage.GetRootLayer().ExportToString(), author_scene_layer(robot, robot_file).ExportToString()
+
+
 def author(robot: str = "anymal_c", out: str | None = None) -> list[Path]:
     """Write ``<robot>.usda`` and ``<robot>_scene.usda`` into ``out`` (default ``robots/``)."""
     description = get_robot(robot)
     out_dir = Path(out) if out is not None else USD_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
     robot_path, scene_path = usd_files(robot, out_dir)
-    # Keep each stage referenced while exporting: its root layer dies with it.
-    robot_stage = author_robot_stage(description)
-    robot_path.write_text(robot_stage.GetRootLayer().ExportToString())
-    scene_path.write_text(author_scene_layer(description, robot_path.name).ExportToString())
+    for path, text in zip((robot_path, scene_path), robot_usd_texts(description, robot_path.name), strict=True):
+        path.write_text(text)
     return [robot_path, scene_path]

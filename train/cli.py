@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -18,7 +19,19 @@ from csd import config as C
 
 
 def _scene(args: argparse.Namespace) -> None:
-    if args.scene_command == "author":
+    if args.scene_command == "import":
+        from tools.robot_import import ImportOptions, import_robot
+
+        fields = {f.name for f in dataclasses.fields(ImportOptions)}
+        opts = ImportOptions(**{k: v for k, v in vars(args).items() if k in fields and v is not None})
+        # The command that regenerates the module, as run from robots/'s source files, wherever they were.
+        words = [Path(w).name if w == args.file else w for w in args.words[2:]]
+        if "--out" in words:
+            del words[words.index("--out"):words.index("--out") + 2]
+        command = shlex.join(["csd", "scene", "import", *words])
+        for path in import_robot(args.file, args.name, opts, command, out=args.out):
+            print(f"wrote {path}")
+    elif args.scene_command == "author":
         from tools.usd_author import author
 
         for path in author(robot=args.robot, out=args.out):
@@ -66,12 +79,36 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="csd", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
-    scene = sub.add_parser("scene", help="author the robot's USD, or load it into Newton and describe it")
+    scene = sub.add_parser("scene", help="import a robot, author its USD, or load it into Newton and describe it")
     scene_sub = scene.add_subparsers(dest="scene_command", required=True)
     author = scene_sub.add_parser("author", help="write the robot and scene USD from the robot's data")
     author.add_argument("--robot", default="anymal_c", help="robot name (default: anymal_c)")
     author.add_argument("--out", default=None, help="output folder (default: robots/)")
     author.set_defaults(func=_scene)
+    imp = scene_sub.add_parser("import", help="a quadruped's URDF or MJCF as a robot of robots/: its data module "
+                               "and authored USD")
+    imp.add_argument("file", help="the robot's .urdf or MJCF .xml")
+    imp.add_argument("--name", required=True, help="the robot's name (its module robots/NAME.py, --robot NAME)")
+    imp.add_argument("--out", default=None, help="output folder (default: robots/)")
+    for name, kind, text in (
+            ("licence", str, "the file's licence (required: a URDF or MJCF does not say)"),
+            ("revision", str, "the file's revision, e.g. its repository's commit (default: its sha256)"),
+            ("kp", float, "PD stiffness [N·m/rad] of every joint (required)"),
+            ("kd", float, "PD damping [N·m·s/rad] of every joint (required)"),
+            ("velocity-limit", float, "[rad/s] every joint's, where the file gives none (MJCF)"),
+            ("effort-limit", float, "[N·m] every joint's, instead of the file's"),
+            ("saturation-effort", float, "[N·m] the DC motor's torque at rest (default: its effort limit)"),
+            ("armature", float, "[kg·m²] every joint's, instead of the file's"),
+            ("keyframe", str, "the MJCF keyframe to stand in (default: its first)"),
+            ("action-scale", float, "[rad per unit action] (default: 0.5)"),
+            ("spawn-height", float, "[m] base height at a reset (default: touch-down + 0.05)"),
+            ("base-height-target", float, "[m] what the base_height term pulls towards (default: the spawn height)"),
+            ("ground-friction", float, "friction of the robot's colliders and the ground (default: 1.0)")):
+        imp.add_argument(f"--{name}", type=kind, default=None, help=text)
+    imp.add_argument("--stance", type=float, nargs=12, default=None, metavar="Q",
+                     help="[rad] the nominal stance, legs front left, front right, hind left, hind right, each from "
+                          "the body outwards (default: the MJCF keyframe)")
+    imp.set_defaults(func=_scene)
     info = scene_sub.add_parser("info", help="load the scene and print bodies, joints, masses, joint order")
     info.add_argument("--robot", default="anymal_c", help="robot name (default: anymal_c)")
     info.add_argument("--usd", default=None, help="scene USD (default: the robot's committed scene)")
@@ -108,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.words = list(sys.argv[1:] if argv is None else argv)
     import warp as wp
 
     # Keep stdout for the command's own output (tables, JSON): Warp reports every module load there.
