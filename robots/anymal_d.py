@@ -1,8 +1,13 @@
-"""anymal_d as data, imported from anymal.urdf (anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25; BSD-3-Clause, ANYbotics AG (robots/LICENSE.anymal_d)) by
+"""anymal_d as data, imported from anymal.urdf.
 
-    csd scene import anymal.urdf --name anymal_d --licence 'BSD-3-Clause, ANYbotics AG (robots/LICENSE.anymal_d)' --revision 'anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25' --kp 150 --kd 5 --saturation-effort 120 --armature 0.06 --stance 0 0.4 -0.8 0 0.4 -0.8 0 -0.4 0.8 0 -0.4 0.8 --spawn-height 0.65 --base-height-target 0.65
+Revision: anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25.
+Licence: BSD-3, ANYbotics (the package.xml of anymal_d_simple_description).
 
-Regenerate it with that command rather than editing it; the USD beside it is authored from it.
+Written by
+
+    csd scene import anymal.urdf --name anymal_d --licence 'BSD-3, ANYbotics (the package.xml of anymal_d_simple_description)' --revision 'anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25' --kp 150 --kd 5 --saturation-effort 120 --armature 0.06 --stance 0 0.4 -0.8 0 0.4 -0.8 0 -0.4 0.8 0 -0.4 0.8
+
+Regenerate it with that command rather than edit it; the USD beside it is authored from it.
 """
 
 from __future__ import annotations
@@ -734,13 +739,13 @@ ROBOT = Robot(
     ),
     nominal_q=(0.0, 0.4, -0.8, 0.0, 0.4, -0.8, 0.0, -0.4, 0.8, 0.0, -0.4, 0.8),
     touchdown_height=0.58851,
-    spawn_height=0.65,
-    base_height_target=0.65,
+    spawn_height=0.63851,
+    base_height_target=0.63851,
     action_scale=0.5,
     ground_friction=1.0,
     source=Source(
         file='anymal.urdf',
         revision='anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25',
-        licence='BSD-3-Clause, ANYbotics AG (robots/LICENSE.anymal_d)',
+        licence='BSD-3, ANYbotics (the package.xml of anymal_d_simple_description)',
     ),
 )

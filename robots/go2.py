@@ -1,8 +1,13 @@
-"""go2 as data, imported from go2.xml (mujoco_menagerie 2ffe3e33bbf5785a4c5a2290dd909b7a051845bf, sha256 fb884943f0c676ce41c5089658ebda3a9089d67382effee6ecea1b144734c3d8; BSD-3-Clause, Unitree Robotics (robots/LICENSE.go2)) by
+"""go2 as data, imported from go2.xml.
 
-    csd scene import go2.xml --name go2 --licence 'BSD-3-Clause, Unitree Robotics (robots/LICENSE.go2)' --revision 'mujoco_menagerie 2ffe3e33bbf5785a4c5a2290dd909b7a051845bf, sha256 fb884943f0c676ce41c5089658ebda3a9089d67382effee6ecea1b144734c3d8' --kp 25 --kd 0.5 --velocity-limit 30 --action-scale 0.25
+Revision: mujoco_menagerie 2ffe3e33bbf5785a4c5a2290dd909b7a051845bf, sha256 fb884943f0c676ce41c5089658ebda3a9089d67382effee6ecea1b144734c3d8.
+Licence: BSD-3-Clause, Unitree Robotics (robots/LICENSE.go2).
 
-Regenerate it with that command rather than editing it; the USD beside it is authored from it.
+Written by
+
+    csd scene import go2.xml --name go2 --licence 'BSD-3-Clause, Unitree Robotics (robots/LICENSE.go2)' --revision 'mujoco_menagerie 2ffe3e33bbf5785a4c5a2290dd909b7a051845bf, sha256 fb884943f0c676ce41c5089658ebda3a9089d67382effee6ecea1b144734c3d8' --kp 80 --kd 2 --velocity-limit 30 --action-scale 0.25
+
+Regenerate it with that command rather than edit it; the USD beside it is authored from it.
 """
 
 from __future__ import annotations
@@ -494,96 +499,96 @@ ROBOT = Robot(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=45.43,
             effort_limit=45.43,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=45.43,
             effort_limit=45.43,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=45.43,
             effort_limit=45.43,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=23.7,
             effort_limit=23.7,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
         Drive(
             saturation_effort=45.43,
             effort_limit=45.43,
             velocity_limit=30.0,
-            kp=25.0,
-            kd=0.5,
+            kp=80.0,
+            kd=2.0,
             armature=0.01,
         ),
     ),

@@ -482,7 +482,7 @@ def test_a_recording_is_written_and_reads_back(tmp_path, capsys):
     assert any(n.startswith("/model/shapes/") for n in names) and "/goal/disc" in names and "/trails" in names
     titles = [m.get("props", m.get("updates", {})).get("text") for _, m in recording["messages"]
               if m.get("name") == "/csd/title"]
-    assert titles and titles[-1] == "ours 2-D, anymal_model_1.pt, iteration 1 · walking to the goal (2.0, 0.0) m"
+    assert titles and titles[-1] == "anymal_c, ours 2-D, anymal_model_1.pt, iteration 1 · walking to the goal (2.0, 0.0) m"
     moved = [t for t, m in recording["messages"]
              if m["type"] == "SceneNodeUpdateMessage" and "batched_wxyzs" in m["updates"]]
     # The robots' poses of every step; a frame's messages play from the end of the frame before it.

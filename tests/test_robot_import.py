@@ -97,7 +97,8 @@ def test_authored_usd_matches_the_source(robot, shared_dir):
 def test_committed_files_are_what_the_import_writes(robot, shared_dir, tmp_path):
     """The module's docstring holds the command that wrote it: run again, it writes the same three files."""
     source = source_file(shared_dir, robot)
-    words = shlex.split((USD_DIR / f"{robot}.py").read_text().split("\n\n")[1])
+    (line,) = (x for x in (USD_DIR / f"{robot}.py").read_text().splitlines() if x.startswith("    csd scene import"))
+    words = shlex.split(line)
     assert words[:4] == ["csd", "scene", "import", source.name]
     assert main(["scene", "import", str(source), *words[4:], "--out", str(tmp_path)]) == 0
     for name in (f"{robot}.py", f"{robot}.usda", f"{robot}_scene.usda"):

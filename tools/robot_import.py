@@ -411,9 +411,9 @@ def module_text(robot: Robot, command: str) -> str:
         return repr(v)
 
     s = robot.source
-    head = (f'"""{robot.name} as data, imported from {s.file} ({s.revision}; {s.licence}) by\n\n'
-            f"    {command}\n\nRegenerate it with that command rather than editing it; the USD beside it is authored "
-            'from it.\n"""\n\n')
+    head = (f'"""{robot.name} as data, imported from {s.file}.\n\nRevision: {s.revision}.\nLicence: {s.licence}.\n\n'
+            f"Written by\n\n    {command}\n\nRegenerate it with that command rather than edit it; the USD beside it "
+            'is authored from it.\n"""\n\n')
     body = fmt(robot, 0)
     imports = "import math\n\n" if "math.inf" in body else ""
     return (head + "from __future__ import annotations\n\n" + imports

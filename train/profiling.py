@@ -31,6 +31,12 @@ def run_from_args(a: argparse.Namespace) -> list[profile.Profile]:
         if kind == "cpu":
             report_cpu_defaults("csd profile on the CPU", {"--num-envs": num_envs})
     cfg = load(TrainConfig, a.config) if a.config else None
+    if a.robot is not None:
+        base = cfg or TrainConfig()
+        base = dataclasses.replace(base, env=dataclasses.replace(
+            base.env, scene=dataclasses.replace(base.env.scene, robot=a.robot)))
+        cfg = with_robot_defaults(base, given=() if a.config is None else
+                                  {path for path, _, _ in differences(TrainConfig(), base)} - {"env.scene.robot"})
     if cfg is not None and a.method is None:
         cfg = cfg.env
     options = profile.ProfileOptions(num_envs, a.device, a.steps, a.format, a.out, a.method, a.iterations)

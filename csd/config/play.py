@@ -25,6 +25,8 @@ class PlayConfig:
 
     checkpoint: str = opt("", "a run's model_<k>.pt or an exported inference.pt; empty = the shipped policy, "
                               "else an untrained policy")
+    robot: str = opt("", "the robot of an untrained policy, one of robots/; empty = anymal_c (a checkpoint plays "
+                         "the robot it trained)")
     viewer: Viewer = opt("viser", "viser: in the browser, with controls; gl: a desktop window; usd: a USD file "
                                   "(--record); null: none")
     num_envs: int = opt(4, "worlds, side by side in the view")

@@ -145,6 +145,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="aligned text, Markdown tables (as docs/PERFORMANCE.md quotes them) or JSON")
     p.add_argument("--out", default=None, help="also write the report to this file")
     p.add_argument("--config", default=None, help="run config.json (a TrainConfig) whose settings to profile")
+    p.add_argument("--robot", default=None, help="the robot, one of robots/, at its defaults (default: the "
+                   "config's, else anymal_c)")
     p.add_argument("--method", choices=METHODS, default=None,
                    help="also profile full training iterations with this skill-discovery objective")
     p.add_argument("--iterations", type=int, default=3,

@@ -25,10 +25,11 @@ SPEED_EVERY = 1.0
 
 
 def describe(player: Player) -> str:
-    """The policy: its method, skills and checkpoint."""
+    """The policy: its robot, method, skills and checkpoint."""
     run, c = player.run, player.run.config
     what = f"{c.objective.method} {player.prior.width}-{'skill' if player.prior.discrete else 'D'}"
-    return f"{what}, {'untrained' if run.path is None else f'{run.path.name}, iteration {run.iteration}'}"
+    return (f"{c.env.scene.robot}, {what}, "
+            f"{'untrained' if run.path is None else f'{run.path.name}, iteration {run.iteration}'}")
 
 
 class Session:

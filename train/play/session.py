@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
-from csd.config import TrainConfig
+from csd.config import EnvConfig, SceneConfig, TrainConfig, with_robot_defaults
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
 from csd.learn.objectives import Objective, make_objective
@@ -64,11 +64,14 @@ def open_policy(cfg: PlayConfig) -> tuple[LoadedRun, Objective]:
     if path is None:
         print(f"csd play: no --checkpoint given and this install has no shipped policy ({SHIPPED_POLICY.name}): "
               "playing an untrained policy", file=sys.stderr)
-        trained = TrainConfig()
+        scene = SceneConfig(robot=cfg.robot) if cfg.robot else SceneConfig()
+        trained = with_robot_defaults(TrainConfig(env=EnvConfig(scene=scene)), given=())
         run = untrained_run(trained, device, cfg.num_envs, length)
     else:
         loaded = read_checkpoint(path)
         trained = run_config(loaded, path)
+        if cfg.robot and cfg.robot != trained.env.scene.robot:
+            raise ValueError(f"--robot {cfg.robot}: {path} trained the {trained.env.scene.robot}, which it plays")
         run = load_run(path, device, cfg.num_envs, length, loaded=loaded)
     if run.env.scene is None:
         raise ValueError(f"{path} is a {run.env.kind} run; csd play shows the Newton scene of the ANYmal env")
