@@ -198,3 +198,40 @@ def test_stands_at_its_defaults(robot):
     force = env.scene.contact_force.numpy()[0]
     assert (force[list(FOOT_GROUPS)] > cfg.contact_threshold).all(), force
     assert (force[:FOOT_GROUP0] == 0.0).all(), force
+
+
+def test_a_checkpoint_from_before_robots_were_data_loads_as_the_anymal_c():
+    from train.checkpoint import read_checkpoint, run_config
+
+    path = Path(__file__).resolve().parent / "data" / "anymal_model_1.pt"
+    loaded = read_checkpoint(path)
+    loaded["config"]["env"]["scene"].pop("robot", None)
+    assert run_config(loaded, path).env.scene.robot == "anymal_c"
+
+
+@pytest.mark.slow
+def test_train_eval_and_play_the_go2(tmp_path, capsys):
+    """A run names its robot and takes the robot's own values where no flag gives them; eval and play build it."""
+    import json
+
+    run = tmp_path / "run"
+    small = ["--num-steps-per-env", "4", "--episode-length", "10", "--actor-hidden", "16", "--critic-hidden", "16",
+             "--encoder-hidden", "16"]
+    assert main(["train", "--robot", "go2", "--device", "cpu", "--num-envs", "2", "--iterations", "1",
+                 "--kd", "3", "--run-dir", str(run), *small]) == 0
+    env = json.loads((run / "config.json").read_text())["env"]
+    go2 = get_robot("go2")
+    assert env["scene"]["robot"] == "go2" and env["control"]["kp"] == go2.uniform("kp")
+    assert env["control"]["kd"] == 3.0 and env["control"]["action_scale"] == go2.action_scale
+    assert env["spawn_height"] == go2.spawn_height and env["base_height_target"] == go2.base_height_target
+    checkpoint = str(run / "model_1.pt")
+    capsys.readouterr()
+    assert main(["eval", "speed", "--checkpoint", checkpoint, "--device", "cpu", "--trajectories", "2",
+                 "--steps", "5", "--out", str(tmp_path / "eval")]) == 0
+    assert "speed of the go2" in capsys.readouterr().out
+    assert json.loads((tmp_path / "eval" / "speed.json").read_text())["robot"] == "go2"
+    assert main(["play", "--checkpoint", checkpoint, "--viewer", "null", "--steps", "3", "--device", "cpu",
+                 "--num-envs", "2"]) == 0
+    assert "csd play: go2, ours 2-D, model_1.pt, iteration 1: 3 steps" in capsys.readouterr().out
+    assert main(["play", "--checkpoint", checkpoint, "--viewer", "null", "--robot", "anymal_d"]) == 2
+    assert "trained the go2" in capsys.readouterr().err

@@ -84,7 +84,8 @@ def _speed(args: argparse.Namespace) -> None:
     run = open_run(args.checkpoint, args.device, args.num_envs, args.trajectories, args.steps)
     with recording(args.record, run) as rec:
         r = sp.evaluate_speed(run, out, args.trajectories, args.steps, args.bins, seed=args.seed, recorder=rec)
-    print(f"speed: mean {r['mean']:.3f} m/s, std {r['std']:.3f}, below {r['slow_threshold']} m/s: "
+    what = run.config.env.scene.robot if getattr(run.env, "scene", None) is not None else run.env.kind
+    print(f"speed of the {what}: mean {r['mean']:.3f} m/s, std {r['std']:.3f}, below {r['slow_threshold']} m/s: "
           f"{r['fraction_below']:.1%} ({r['trajectories']} trajectories) → {out}")
 
 

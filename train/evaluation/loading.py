@@ -102,7 +102,8 @@ class LoadedRun:
         return {"checkpoint": str(self.path), "iteration": self.iteration, "method": c.objective.method,
                 "prior": c.skill.skill_prior, "skill_distribution": self.prior.distribution,
                 "encoder_input": c.skill.encoder_input,
-                "variant": c.variant, "env": self.env.kind, "robot": c.env.scene.robot, "skill_dim": self.skill_dim, "skill_radius": self.radius,
+                "variant": c.variant, "env": self.env.kind,
+                "robot": c.env.scene.robot if getattr(self.env, "scene", None) is not None else None, "skill_dim": self.skill_dim, "skill_radius": self.radius,
                 "device": self.device, "num_envs": int(self.env.num_envs), "dt": self.dt}
 
 

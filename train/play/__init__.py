@@ -136,6 +136,7 @@ def play(cfg: PlayConfig) -> None:
     finally:
         signals.restore()
         session.close()
+    print(f"csd play: {describe(session.player)}: {steps} steps")
     if cfg.record:
         print(f"wrote {cfg.record} ({steps} steps)")
     if signals.signum is not None:
