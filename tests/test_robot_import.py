@@ -18,7 +18,7 @@ from csd.config import EnvConfig, SceneConfig, TrainConfig, with_robot_defaults
 from csd.env.anymal import AnymalEnv
 from kernels.layout import FOOT_GROUP0, FOOT_GROUPS
 from robots import ANYMAL_C, ROBOTS, USD_DIR, get_robot
-from tools.robot_import import ImportOptions, import_robot, read_robot
+from tools.robot_import import ImportOptions, read_robot
 from train.cli import main
 
 SOURCES = {"anymal_c": "anymal_c/anymal.urdf", "anymal_d": "anymal_d/anymal.urdf", "go2": "go2/go2.xml"}
