@@ -168,7 +168,6 @@ def _keyframe(path: Path, name: str | None) -> tuple[str, dict[str, float]]:
 def read_robot(path: str | Path, name: str, opts: ImportOptions) -> Robot:
     """The robot of a URDF or MJCF file (see the module's docstring); a ValueError in one line names what stops it."""
     import newton
-    import warp as wp
 
     path = Path(path)
     if not path.is_file():
@@ -202,14 +201,8 @@ def read_robot(path: str | Path, name: str, opts: ImportOptions) -> Robot:
     for link in range(b.body_count):
         owner_of(link)
     model = b.finalize(device="cpu")
-    q0 = np.zeros(model.joint_coord_count, np.float32)
-    q_start = model.joint_q_start.numpy()
-    free = next(j for j, t in enumerate(b.joint_type) if t == J.FREE)
-    q0[q_start[free] + 6] = 1.0
-    state = model.state()
-    newton.eval_fk(model, wp.array(q0, device="cpu"), model.joint_qd, state)
-    world = [_tf(t) for t in state.body_q.numpy()]
-    base = b.joint_child[free]
+    world = _fk(model, {})
+    base = b.joint_child[next(j for j, t in enumerate(b.joint_type) if t == J.FREE)]
 
     # Legs: chains of three revolute joints from the base.
     children: dict[int, list[int]] = {}
@@ -265,8 +258,7 @@ def read_robot(path: str | Path, name: str, opts: ImportOptions) -> Robot:
 
     order = [j.name for j in joints]
     stance = _stance(path, order, opts)
-    touchdown = _touchdown(model, state, [j for c in legs for j in c], stance, [b.joint_child[c[-1]] for c in legs],
-                           by_body, foot_names, labels, q_start[free])
+    touchdown = _touchdown(model, leg_specs, stance, by_body)
     spawn = opts.spawn_height if opts.spawn_height is not None else round(touchdown + SPAWN_CLEARANCE, 5)
     if opts.licence is None:
         raise _fail(path, "says nothing of its licence: pass --licence (e.g. 'BSD-3-Clause, ANYbotics AG')")
@@ -376,22 +368,31 @@ def _stance(path: Path, order: list[str], opts: ImportOptions) -> list[float]:
     return [_r(q[n]) for n in order]
 
 
-def _touchdown(model, state, joints, stance, shanks, by_body, feet, labels, free_q: int) -> float:
-    """[m] the base height at which the lowest foot sphere touches the ground in the stance."""
+def _fk(model, angles: dict[str, float]) -> list[np.ndarray]:
+    """Each body's frame (4×4) with the floating base at the origin, unrotated, and the named joints at ``angles``."""
     import newton
     import warp as wp
 
     q = np.zeros(model.joint_coord_count, np.float32)
-    q[free_q + 6] = 1.0
     q_start = model.joint_q_start.numpy()
-    for j, v in zip(joints, stance, strict=True):
-        q[q_start[j]] = v
+    for j, (label, kind) in enumerate(zip(model.joint_label, model.joint_type.numpy(), strict=True)):
+        if kind == int(newton.JointType.FREE):
+            q[q_start[j] + 6] = 1.0
+        elif label.rsplit("/", 1)[-1] in angles:
+            q[q_start[j]] = angles[label.rsplit("/", 1)[-1]]
+    state = model.state()
     newton.eval_fk(model, wp.array(q, device="cpu"), model.joint_qd, state)
-    body_q = state.body_q.numpy()
+    return [_tf(t) for t in state.body_q.numpy()]
+
+
+def _touchdown(model, legs: list[Leg], stance: list[float], by_body: dict[str, Body]) -> float:
+    """[m] the base height at which the lowest foot sphere touches the ground in the stance."""
+    world = _fk(model, dict(zip([n for leg in legs for n in leg.joints], stance, strict=True)))
+    bodies = {label.rsplit("/", 1)[-1]: i for i, label in enumerate(model.body_label)}
     lowest = []
-    for shank, foot in zip(shanks, feet, strict=True):
-        c = next(c for c in by_body[labels[shank]].collisions if c.name == foot)
-        centre = _tf(body_q[shank]) @ np.array([*c.pos, 1.0])
+    for leg in legs:
+        c = next(c for c in by_body[leg.shank].collisions if c.name == leg.foot)
+        centre = world[bodies[leg.shank]] @ np.array([*c.pos, 1.0])
         lowest.append(c.radius - centre[2])
     return float(max(lowest))
 
