@@ -125,6 +125,16 @@ def test_import_reproduces_the_hand_authored_anymal_c(shared_dir):
     assert r.drives == ANYMAL_C.drives
 
 
+def test_an_mjcf_stands_in_its_keyframe_with_its_actuators_torques(shared_dir):
+    """Newton's MJCF importer ignores keyframes and gives the joints 1e6 limits; the mujoco package reads both."""
+    r = read_robot(source_file(shared_dir, "go2"), "go2", ImportOptions(licence="BSD-3", kp=20, kd=1, velocity_limit=30))
+    assert r.nominal_q == (0.0, 0.9, -1.8) * 4  # the file's keyframe "home"
+    assert [d.effort_limit for d in r.drives] == [23.7, 23.7, 45.43] * 4
+    with pytest.raises(ValueError, match="no keyframe 'crouch'"):
+        read_robot(source_file(shared_dir, "go2"), "go2",
+                   ImportOptions(licence="BSD-3", kp=20, kd=1, velocity_limit=30, keyframe="crouch"))
+
+
 URDF_TWO_JOINTS = """<robot name="arm">
   <link name="base"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
   <link name="a"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
