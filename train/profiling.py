@@ -7,7 +7,8 @@ import dataclasses
 
 import torch
 
-from csd.config import COMMAND_LINE, TrainConfig, load, overrides_of, report_cpu_defaults, resolve, resolve_device
+from csd.config import (COMMAND_LINE, TrainConfig, differences, load, overrides_of, report_cpu_defaults, resolve,
+                        resolve_device, with_robot_defaults)
 from tools import profile
 from train.skill_runner import SkillRunner, build_run
 
@@ -29,5 +30,11 @@ def run_from_args(a: argparse.Namespace) -> list[profile.Profile]:
         if kind == "cpu":
             report_cpu_defaults("csd profile on the CPU", {"--num-envs": num_envs})
     cfg = load(TrainConfig, a.config) if a.config else None
+    if a.robot is not None:
+        base = cfg or TrainConfig()
+        base = dataclasses.replace(base, env=dataclasses.replace(
+            base.env, scene=dataclasses.replace(base.env.scene, robot=a.robot)))
+        cfg = with_robot_defaults(base, given=() if a.config is None else
+                                  {path for path, _, _ in differences(TrainConfig(), base)} - {"env.scene.robot"})
     options = profile.ProfileOptions(num_envs, device, a.steps, a.format, a.out, a.method, a.iterations)
     return profile.run(options, build_runner, cfg)

@@ -11,6 +11,7 @@ from csd.config.flags import (add_arguments, command_line, flag, flag_text, from
 from csd.config.play import PlayConfig
 from csd.config.resolve import (COMMAND_LINE, QUICK_CPU, Resolved, describe, overrides_of, resolve, resolve_device,
                                 variant_preset)
+from csd.config.robot import robot_values, with_robot_defaults
 from csd.config.schema import (METHODS, ControlConfig, EnvConfig, ObjectiveConfig, PPOConfig, SceneConfig, SkillConfig,
                                TrainConfig)
 from csd.config.serial import LEGACY, RETIRED, differences, from_dict, load, preset, stated_fields, to_dict
@@ -19,5 +20,6 @@ __all__ = [
     "COMMAND_LINE", "LEGACY", "METHODS", "QUICK_CPU", "RETIRED", "ControlConfig", "EnvConfig", "ObjectiveConfig",
     "PPOConfig", "PlayConfig", "Resolved", "SceneConfig", "SkillConfig", "TrainConfig", "add_arguments", "command_line",
     "describe", "differences", "flag", "flag_text", "from_args", "from_dict", "given_fields", "load", "overrides_of",
-    "preset", "report_cpu_defaults", "resolve", "resolve_device", "stated_fields", "to_dict", "variant_preset",
+    "preset", "report_cpu_defaults", "resolve", "resolve_device", "robot_values", "stated_fields", "to_dict",
+    "variant_preset", "with_robot_defaults",
 ]

@@ -21,8 +21,10 @@ import torch
 
 from csd.checks import check_device
 from csd.config.flags import flag_text
+from csd.config.robot import robot_values
 from csd.config.schema import EnvConfig, TrainConfig
 from csd.config.serial import differences, preset
+from robots import get_robot
 
 COMMAND_LINE = "the command line"
 """The source of a field given by its flag (:func:`resolve`'s ``given``); any other source is a file's name."""
@@ -59,8 +61,10 @@ def _value(cfg: Any, path: str) -> Any:
 
 
 def overrides_of(cfg: TrainConfig) -> tuple[str, ...]:
-    """The fields of ``cfg``'s variant's preset that ``cfg`` sets otherwise (what ``TrainConfig.overrides`` records)."""
-    return tuple(path for path, value in variant_preset(cfg.env, cfg.variant).items() if _value(cfg, path) != value)
+    """The fields of ``cfg``'s robot's and variant's presets that ``cfg`` sets otherwise (what
+    ``TrainConfig.overrides`` records)."""
+    values = robot_values(get_robot(cfg.env.scene.robot)) | variant_preset(cfg.env, cfg.variant)
+    return tuple(path for path, value in values.items() if _value(cfg, path) != value)
 
 
 def resolve_device(device: str, local_rank: int = 0, name: str = "TrainConfig.device") -> str:
@@ -99,15 +103,14 @@ def resolve(cfg: TrainConfig, given: Mapping[str, str] | None = None, *, stored:
     """``cfg`` resolved: the device of ``cfg.device`` (:func:`resolve_device`) and, unless ``stored`` (a stored
     run's config, which is the run), the presets in the fields not in ``given``, in this order:
 
-    1. the variant's (:func:`variant_preset`);
-    2. with ``quick_cpu`` (a new training run), where ``device`` is ``auto`` and there is no CUDA, :data:`QUICK_CPU`.
+    1. the robot's (:func:`csd.config.robot.robot_values` of the robot ``cfg.env.scene.robot`` names: its gains,
+       action scale and heights);
+    2. the variant's (:func:`variant_preset`);
+    3. with ``quick_cpu`` (a new training run), where ``device`` is ``auto`` and there is no CUDA, :data:`QUICK_CPU`.
 
     ``given``: {dotted path: source}, the fields the user gave and where each came from (:data:`COMMAND_LINE`, or a
     ``--config`` file's name); ``None``: those that differ from the defaults, as flags. The result records the
     variant's overrides in ``TrainConfig.overrides``.
-
-    Robot defaults slot in as preset 0, before the variant's: a robot spec's {path: value} for ``cfg``'s robot, taken
-    as every preset is (a given field wins, with a note), so that the variant and the flags override the robot's.
     """
     if given is None:
         given = {path: COMMAND_LINE for path, _, _ in differences(TrainConfig(), cfg) if path != "overrides"}
@@ -116,9 +119,9 @@ def resolve(cfg: TrainConfig, given: Mapping[str, str] | None = None, *, stored:
                             "TrainConfig.device" + ("" if source == COMMAND_LINE else f" (from {source})"))
     notes: list[str] = []
     if not stored:
-        # (name in messages, {path: value}, what the note opens with where the preset is said even unoverridden);
-        # a robot's defaults go first.
-        presets = [(f"--variant {cfg.variant}", variant_preset(cfg.env, cfg.variant), None)]
+        # (name in messages, {path: value}, what the note opens with where the preset is said even unoverridden)
+        presets = [(f"--robot {cfg.env.scene.robot}", robot_values(get_robot(cfg.env.scene.robot)), None),
+                   (f"--variant {cfg.variant}", variant_preset(cfg.env, cfg.variant), None)]
         if quick_cpu and cfg.device == "auto" and device == "cpu":
             presets.append(("the quick CPU run", QUICK_CPU, "no CUDA device: a quick CPU run"))
         for name, values, opening in presets:

@@ -179,6 +179,7 @@ def play(cfg: PlayConfig) -> None:
     finally:
         signals.restore()
         session.close()
+    print(f"csd play: {describe_policy(session.player.run)}: {steps} steps")
     if cfg.record or cfg.video:
         print(f"wrote {cfg.record or cfg.video} ({steps} steps)")
     if signals.signum is not None:

@@ -14,9 +14,10 @@ import torch
 import torch.nn.functional as F
 from tensordict import TensorDict
 
-from csd.config import TrainConfig
+from csd.config import EnvConfig, SceneConfig, TrainConfig, with_robot_defaults
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
+from train.checkpoint import read_checkpoint, run_config
 from train.evaluation.loading import LoadedRun, load_run, require_latent_space, untrained_run
 
 
@@ -59,9 +60,15 @@ def open_policy(cfg: PlayConfig) -> LoadedRun:
     path = Path(cfg.checkpoint) if cfg.checkpoint else None
     if path is None:
         print("csd play: no --checkpoint given: playing an untrained policy", file=sys.stderr)
-        run = untrained_run(TrainConfig(), cfg.device, cfg.num_envs, length)
+        scene = SceneConfig(robot=cfg.robot) if cfg.robot else SceneConfig()
+        trained = with_robot_defaults(TrainConfig(env=EnvConfig(scene=scene)), given=())
+        run = untrained_run(trained, cfg.device, cfg.num_envs, length)
     else:
-        run = load_run(path, cfg.device, cfg.num_envs, length)
+        loaded = read_checkpoint(path)
+        trained = run_config(loaded, path)
+        if cfg.robot and cfg.robot != trained.env.scene.robot:
+            raise ValueError(f"--robot {cfg.robot}: {path} trained the {trained.env.scene.robot}, which it plays")
+        run = load_run(path, cfg.device, cfg.num_envs, length, loaded=loaded)
     if run.env.scene is None:
         raise ValueError(f"{path} is a {run.env.kind} run; csd play shows the Newton scene of the ANYmal env")
     if cfg.mode == "goal":
@@ -70,10 +77,11 @@ def open_policy(cfg: PlayConfig) -> LoadedRun:
 
 
 def describe_policy(run: LoadedRun) -> str:
-    """The policy in words: its method, skills and checkpoint (a run in training: its directory)."""
+    """The policy in words: its robot, method, skills and checkpoint (a run in training: its directory)."""
     prior = run.prior
     what = f"{run.config.objective.method} {prior.width}-{'skill' if prior.discrete else 'D'}"
-    return f"{what}, {'untrained' if run.path is None else f'{run.path.name}, iteration {run.iteration}'}"
+    return (f"{run.config.env.scene.robot}, {what}, "
+            f"{'untrained' if run.path is None else f'{run.path.name}, iteration {run.iteration}'}")
 
 
 class Player:
