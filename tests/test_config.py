@@ -45,8 +45,10 @@ def test_flags_are_kebab_case_leaf_names_and_override():
     assert cfg.ppo.critic_hidden == C.PPOConfig().critic_hidden
     # ... and what training runs keeps every flag given.
     given = dict.fromkeys(C.given_fields(C.TrainConfig, build_parser().parse_args(["train", *flags])), C.COMMAND_LINE)
+    # --kp overrides the robot's own gain, and the record says so.
     assert C.resolve(dataclasses.replace(cfg, device="cpu"), given).config == dataclasses.replace(
-        cfg, device="cpu", env=dataclasses.replace(cfg.env, reward_terms=(), reward_weights=()))
+        cfg, device="cpu", env=dataclasses.replace(cfg.env, reward_terms=(), reward_weights=()),
+        overrides=("env.control.kp",))
 
 
 def test_help_shows_each_flag_by_its_own_name():
