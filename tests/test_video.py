@@ -105,7 +105,7 @@ def test_the_caption_is_written_into_the_frame_above_the_scene(filming):
     filming.frame(None)
     raw = filming.viewer.get_frame().numpy()
     captioned = filming.capture()
-    assert filming.caption == ["ours 2-D, anymal_model_1.pt, iteration 1", "skill 0°, ‖z‖ 1.00 R in every world"]
+    assert filming.caption == ["anymal_c, ours 2-D, anymal_model_1.pt, iteration 1", "skill 0°, ‖z‖ 1.00 R in every world"]
     rows = np.nonzero((captioned != raw).any(axis=(1, 2)))[0]
     band = rows.max() + 1
     assert rows.tolist() == list(range(band)) and band < HEIGHT // 2  # a band across the top, the scene below it
