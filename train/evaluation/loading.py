@@ -6,6 +6,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from rsl_rl.models import MLPModel
 from torch import nn
 
@@ -72,6 +73,11 @@ class LoadedRun:
     def position_columns(self) -> tuple[int, int]:
         s = self.env.base_position
         return s.start, s.stop
+
+    def base_positions(self) -> np.ndarray:
+        """Where every world's base is now, float (N, 3) [m], in its own world's frame."""
+        p0 = self.position_columns[0]
+        return self.env.get_observations()["state"][:, p0:p0 + 3].cpu().numpy()
 
     @property
     def quat_columns(self) -> tuple[int, int] | None:

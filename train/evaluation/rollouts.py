@@ -68,20 +68,16 @@ class VideoRecorder:
         try:
             offsets = show_worlds(self.viewer, run.env, look.spacing)
             self.markers = GoalMarkers(self.viewer, offsets)
-            self.camera = FollowCamera(self.viewer, offsets, run.dt, self._base())
+            self.camera = FollowCamera(self.viewer, offsets, run.dt, self.run.base_positions())
             self.writer = VideoWriter(self.path, look.width, look.height, 1.0 / run.dt)
         except BaseException:
             self.viewer.close()
             raise
 
-    def _base(self) -> np.ndarray:
-        p0 = self.run.position_columns[0]
-        return self.run.env.get_observations()["state"][:, p0:p0 + 3].cpu().numpy()
-
     def frame(self, time: float) -> None:
         from train.play.video import draw_caption
 
-        base, goal = self._base(), None if self.goals is None else self.goals()
+        base, goal = self.run.base_positions(), None if self.goals is None else self.goals()
         self.viewer.begin_frame(time)
         self.run.env.record_frame(self.viewer)
         self.markers.draw(goal, base)

@@ -119,8 +119,7 @@ class Player:
 
     def base_positions(self) -> np.ndarray:
         """Where every world's base is, float (N, 3) [m], in its own world's frame."""
-        p0 = self.run.position_columns[0]
-        return self.env.get_observations()["state"][:, p0:p0 + 3].cpu().numpy()
+        return self.run.base_positions()
 
     def goal(self) -> torch.Tensor:
         """The goal of every world, float (N, 2 | 3): x, y [m] and, for 3-D skills with a heading, the yaw [rad]."""
