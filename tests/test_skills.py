@@ -150,3 +150,18 @@ def test_sampler_of_a_prior_draws_that_prior():
     z = torch.zeros(32, 5)
     SkillSampler.of(prior, seed=0, device="cpu")(torch.ones(32, dtype=torch.bool), z)
     assert torch.equal(z, prior.sample(32, torch.Generator().manual_seed(0), "cpu"))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.gpu
+def test_cuda_sampler_resumes_from_a_state_loaded_onto_the_gpu():
+    """torch.load(..., map_location="cuda") puts the generator state on the GPU, as a resumed run's is."""
+    a = SkillSampler(2, R, seed=0, device="cuda")
+    state = {"generator": a.state_dict()["generator"].to("cuda")}
+    first = torch.zeros(5, 2, device="cuda")
+    a(torch.ones(5, dtype=torch.bool, device="cuda"), first)
+    b = SkillSampler(2, R, seed=99, device="cuda")
+    b.load_state_dict(state)
+    second = torch.zeros(5, 2, device="cuda")
+    b(torch.ones(5, dtype=torch.bool, device="cuda"), second)
+    assert torch.equal(first, second)

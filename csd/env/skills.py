@@ -125,7 +125,8 @@ class SkillSampler:
         return {"generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict) -> None:
-        self.generator.set_state(state["generator"])
+        # A checkpoint loaded with map_location onto a GPU carries the state there; generators take a CPU ByteTensor.
+        self.generator.set_state(state["generator"].cpu())
 
 
 class SkillWriter:
