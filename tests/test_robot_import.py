@@ -4,6 +4,7 @@ refusals, and each robot standing at its defaults."""
 from __future__ import annotations
 
 import math
+import re
 import shlex
 import warnings
 from pathlib import Path
@@ -245,3 +246,27 @@ def test_train_eval_and_play_the_go2(tmp_path, capsys):
     assert "csd play: go2, ours 2-D, model_1.pt, iteration 1: 3 steps" in capsys.readouterr().out
     assert main(["play", "--checkpoint", checkpoint, "--viewer", "null", "--robot", "anymal_d"]) == 2
     assert "trained the go2" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["speed"], ["coverage"], ["goal"], ["export"]])
+def test_eval_refuses_a_robot_the_checkpoint_did_not_train(tmp_path, capsys, command):
+    """--robot on eval names the robot a checkpoint must have trained; another, or an unknown one, stops the
+    command before it writes anything."""
+    checkpoint = str(Path(__file__).resolve().parent / "data" / "anymal_model_1.pt")
+    out = tmp_path / "out"
+    for robot, message in (("go2", "--robot go2: .* trained the anymal_c"), ("spot", "--robot spot: unknown robot")):
+        assert main(["eval", *command, "--checkpoint", checkpoint, "--device", "cpu", "--robot", robot,
+                     "--out", str(out)]) == 2
+        assert re.search(message, capsys.readouterr().err)
+        assert not out.exists()
+    pointmass = str(Path(__file__).resolve().parent / "data" / "pointmass_model_2.pt")
+    assert main(["eval", "speed", "--checkpoint", pointmass, "--device", "cpu", "--robot", "go2",
+                 "--out", str(out)]) == 2
+    assert "is a pointmass run, which has no robot" in capsys.readouterr().err
+
+
+def test_eval_runs_with_the_robot_its_checkpoint_trained(tmp_path, capsys):
+    checkpoint = str(Path(__file__).resolve().parent / "data" / "anymal_model_1.pt")
+    assert main(["eval", "speed", "--checkpoint", checkpoint, "--device", "cpu", "--robot", "anymal_c",
+                 "--trajectories", "2", "--steps", "3", "--out", str(tmp_path / "out")]) == 0
+    assert "speed of the anymal_c" in capsys.readouterr().out

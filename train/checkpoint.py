@@ -16,6 +16,7 @@ from csd.checks import existing_file
 from csd.config import TrainConfig, from_dict
 from csd.env.pointmass import PointMassEnv
 from csd.env.registry import DEFAULT_KIND
+from robots import get_robot
 
 TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",
                  "lagrange_optimizer_state_dict")
@@ -76,6 +77,26 @@ def run_config(loaded: dict, path: str | Path) -> TrainConfig:
     if "env" not in loaded and isinstance(legacy, dict):
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(
             cfg.env, num_envs=int(legacy["num_envs"]), episode_length=int(legacy["episode_length"])))
+    return cfg
+
+
+def require_robot(robot: str, loaded: dict, path: str | Path) -> TrainConfig:
+    """The run config of the checkpoint ``loaded`` (read from ``path``), refused where ``robot`` (a ``--robot``
+    flag; empty: any) is not the robot it trained: a policy runs on the robot it learnt on, never another."""
+    cfg = run_config(loaded, path)
+    if not robot:
+        return cfg
+    try:
+        get_robot(robot)
+    except ValueError as e:
+        raise ValueError(f"--robot {robot}: {e}") from None
+    kind = env_of(loaded)[0]
+    if kind != DEFAULT_KIND:
+        raise ValueError(f"--robot {robot}: {path} is a {kind} run, which has no robot")
+    trained = cfg.env.scene.robot
+    if robot != trained:
+        raise ValueError(f"--robot {robot}: {path} trained the {trained}, and a policy runs on the robot it "
+                         f"trained; drop --robot or pass --robot {trained}")
     return cfg
 
 

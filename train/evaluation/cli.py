@@ -16,7 +16,7 @@ from csd import metrics
 from csd.checks import existing_file, writable_folder
 from csd.config import report_cpu_defaults, resolve_device
 from csd.env.registry import policy_dt
-from train.checkpoint import env_of, read_checkpoint, run_config
+from train.checkpoint import env_of, read_checkpoint, require_robot, run_config
 from train.evaluation import coverage as cov
 from train.evaluation import goal as gl
 from train.evaluation import speed as sp
@@ -45,6 +45,8 @@ def _out(args: argparse.Namespace, default: Path | None = None) -> Path:
         resolve_device(args.device, name="--device")
     for checkpoint in [args.checkpoint] if getattr(args, "checkpoint", None) else getattr(args, "checkpoints", []):
         existing_file(checkpoint, "checkpoint")
+        if getattr(args, "robot", None):
+            require_robot(args.robot, read_checkpoint(checkpoint), checkpoint)
     folder = Path(args.out) if args.out else default or Path(args.checkpoint).resolve().parent / "eval"
     made = [p for p in (folder, *folder.parents) if not p.exists()]
     folder = writable_folder(folder, "--out" if args.out else "the output folder (--out)")
@@ -190,10 +192,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             p.add_argument("--checkpoint", required=True,
                            help="checkpoint file (model_<k>.pt of a run, or an exported inference.pt)")
         p.add_argument("--device", default="auto", help="cuda:N, cpu, or auto (default: auto)")
+        robot(p)
         p.add_argument("--out", default=None, help=f"output folder (default: {out})")
         p.add_argument("--num-envs", type=int, default=None,
                        help=f"parallel worlds (default: one per rollout, up to the run's num_envs; {CPU_MAX_WORLDS} on CPU)")
         p.add_argument("--steps", type=int, default=None, help="policy steps per rollout (default: the run's episode)")
+
+    def robot(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--robot", default="", help="the robot the checkpoints must have trained, one of robots/; a "
+                                                   "policy runs on its own robot (default: the checkpoint's)")
 
     def record(p: argparse.ArgumentParser) -> None:
         p.add_argument("--record", default=None, metavar="FILE.usd",
@@ -267,6 +274,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = ev_sub.add_parser("export", help="policy, encoder and goal controller to ONNX and TorchScript")
     p.add_argument("--checkpoint", required=True, help="checkpoint file")
     p.add_argument("--device", default="cpu", help="device to load on (exports are CPU; default: cpu)")
+    robot(p)
     p.add_argument("--out", default=None, help="output folder (default: <run>/export)")
     p.set_defaults(func=_export)
 

@@ -17,7 +17,7 @@ from tensordict import TensorDict
 from csd.config import EnvConfig, SceneConfig, TrainConfig, with_robot_defaults
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
-from train.checkpoint import read_checkpoint, run_config
+from train.checkpoint import read_checkpoint, require_robot
 from train.evaluation.loading import LoadedRun, load_run, require_latent_space, untrained_run
 
 
@@ -65,9 +65,7 @@ def open_policy(cfg: PlayConfig) -> LoadedRun:
         run = untrained_run(trained, cfg.device, cfg.num_envs, length)
     else:
         loaded = read_checkpoint(path)
-        trained = run_config(loaded, path)
-        if cfg.robot and cfg.robot != trained.env.scene.robot:
-            raise ValueError(f"--robot {cfg.robot}: {path} trained the {trained.env.scene.robot}, which it plays")
+        require_robot(cfg.robot, loaded, path)
         run = load_run(path, cfg.device, cfg.num_envs, length, loaded=loaded)
     if run.env.scene is None:
         raise ValueError(f"{path} is a {run.env.kind} run; csd play shows the Newton scene of the ANYmal env")
