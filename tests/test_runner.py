@@ -20,7 +20,7 @@ from csd.env.pointmass import PointMassEnv, PointMassSettings
 from csd.env.skills import SkillSampler
 from train.cli import main
 from csd.config import QUICK_CPU, variant_preset
-from train.runner import SkillRunner, train
+from train.runner import INIT_FROM, SkillRunner, init_from, train
 from train.skill_runner import build_run
 
 EPISODE = 10
@@ -733,3 +733,58 @@ def test_the_ppo_reward_is_the_env_reward_plus_the_intrinsic_one_clipped_at_zero
     if positive:
         reward = np.maximum(reward, 0.0)
     np.testing.assert_allclose(st.rewards.squeeze(-1).numpy(), reward + np.stack(bootstrap), rtol=1e-5, atol=1e-6)
+
+
+def test_init_from_takes_the_networks_phi_and_lambda_but_not_the_optimisers_or_the_iteration(tmp_path):
+    first = train(_cfg(tmp_path / "a", iterations=2), env=_env())
+    cfg = dataclasses.replace(_cfg(tmp_path / "b"), ppo=dataclasses.replace(_cfg(tmp_path).ppo, entropy_coef=0.01))
+    fresh = _weights_of(build_run(cfg, tmp_path / "b", _env()))
+    runner = build_run(cfg, tmp_path / "b", _env())
+    init_from(runner, first / "model_2.pt")
+    loaded, saved = _weights_of(runner), _weights(first / "model_2.pt")
+    assert loaded.keys() == saved.keys()
+    for key in saved:
+        assert torch.equal(loaded[key], saved[key]), key
+    assert any(not torch.equal(fresh[k], saved[k]) for k in saved)  # so the equality is not trivial
+    assert runner.current_learning_iteration == 0 and not runner.alg.optimizer.state
+    assert not runner.alg.encoder_update.optimizer.state
+    assert runner.alg.entropy_coef == 0.01 and not any(INIT_FROM[k] for k in ("optimizer", "iteration", "rng_env"))
+
+
+def _weights_of(runner: SkillRunner) -> dict[str, torch.Tensor]:
+    a = runner.alg
+    parts = {"actor_state_dict": a._raw_actor, "critic_state_dict": a._raw_critic, "encoder_state_dict": a.encoder,
+             "lagrange_state_dict": a.lagrange}
+    return {f"{key}.{k}": v.detach().clone() for key, m in parts.items() for k, v in m.state_dict().items()}
+
+
+def test_init_from_is_a_new_run_with_its_own_settings(tmp_path, point_mass_cli, capsys):
+    """``--init-from``: a second stage with another entropy scale counts its own iterations, records where it
+    started, and a resume of it goes on from its own checkpoint, not from the first stage's."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main(["train", *FLAGS, "--iterations", "2", "--run-dir", str(first)]) == 0
+    start = str(first / "model_2.pt")
+    assert main(["train", *FLAGS, "--iterations", "2", "--entropy-coef", "0.01", "--init-from", start,
+                 "--run-dir", str(second)]) == 0
+    saved = torch.load(second / "model_2.pt", weights_only=False)
+    assert saved["iter"] == 2
+    cfg = C.load(C.TrainConfig, second / "config.json")
+    assert cfg.init_from == start and cfg.ppo.entropy_coef == 0.01
+    assert main(["train", "--resume", str(second / "model_2.pt"), "--iterations", "3"]) == 0
+    assert torch.load(second / "model_3.pt", weights_only=False)["iter"] == 3
+
+
+@pytest.mark.parametrize("flags, says", [
+    (["--init-from", "nowhere.pt"], "TrainConfig.init_from"),
+    (["--method", "lsd"], "does not match this run: method"),
+])
+def test_init_from_a_missing_or_mismatched_checkpoint_is_refused_by_name(tmp_path, point_mass_cli, capsys,
+                                                                        flags, says):
+    first = tmp_path / "first"
+    assert main(["train", *FLAGS, "--iterations", "1", "--run-dir", str(first)]) == 0
+    capsys.readouterr()
+    args = ["train", *FLAGS, "--iterations", "1", "--init-from", str(first / "model_1.pt"), *flags,
+            "--run-dir", str(tmp_path / "second")]
+    assert main(args) == 2
+    assert says in capsys.readouterr().err
+    assert not list((tmp_path / "second").glob("model_*.pt"))

@@ -3,7 +3,8 @@ fills the run directory (:mod:`train.run_dir`).
 
 ``TrainConfig.iterations`` is the total: a resumed run carries on until it is reached. A resume runs the
 checkpoint's own config (only the :data:`RESUMABLE` fields may change), leaves ``config.json`` and
-``git.json`` as the run's start wrote them and appends what it ran and changed to ``resumes.json``.
+``git.json`` as the run's start wrote them and appends what it ran and changed to ``resumes.json``. A run
+with other settings that starts from a checkpoint's networks is a new run (``TrainConfig.init_from``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from csd.checks import writable_folder
+from csd.checks import existing_file, writable_folder
 from csd.config import COMMAND_LINE, TrainConfig, differences, flag, resolve, to_dict
 from csd.env.contract import SkillEnv
 from csd.env.registry import DEFAULT_KIND
@@ -26,12 +27,23 @@ from train import run_dir as rd
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import SkillRunner, build_run
 
-__all__ = ["RESUMABLE", "SkillRunner", "resumed_config", "train"]
+__all__ = ["INIT_FROM", "RESUMABLE", "SkillRunner", "init_from", "resumed_config", "train"]
 
 RESUMABLE = ("iterations", "save_interval", "max_minutes", "keep_checkpoints", "device", "run_dir", "video_interval",
              "video_length", "video_envs")
 """The fields a resumed run may change (how long it runs, where, how it checkpoints and films); the others are the
 run's."""
+
+
+INIT_FROM = {"actor": True, "critic": True, "encoder": True, "optimizer": False, "iteration": False, "rng_env": False}
+"""What ``TrainConfig.init_from`` takes of a checkpoint: the networks, φ and λ; optimisers, iteration and random
+streams start afresh, as the new run's settings have them."""
+
+
+def init_from(runner: SkillRunner, path: str | Path, loaded: dict | None = None) -> None:
+    """Load the :data:`INIT_FROM` parts of the checkpoint ``path`` (``loaded``: its contents, where read already)
+    into a new run; a checkpoint of another method, skill dimension or network shape is refused by name."""
+    runner.load(path, load_cfg=INIT_FROM, loaded=loaded)
 
 
 def resumed_config(stored: TrainConfig, asked: TrainConfig, checkpoint: str | Path,
@@ -92,6 +104,9 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
         loaded = read_checkpoint(resume, resumable=True, map_location=device)
         stored = run_config(loaded, resume)
         cfg = resumed_config(stored, cfg, resume, given)
+    start = None
+    if resume is None and cfg.init_from:  # read before the env is built, so that a bad file costs nothing
+        start = read_checkpoint(existing_file(cfg.init_from, "TrainConfig.init_from"), map_location=device)
     seed = cfg.seed + rank
     run_dir = _run_dir(cfg, resume)
     if resume is not None and not cfg.run_dir:
@@ -111,6 +126,8 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
     try:
         if resume is not None:
             runner.load(resume, loaded=loaded)
+        elif start is not None:
+            init_from(runner, cfg.init_from, start)
         remaining = cfg.iterations - runner.current_learning_iteration
         if runner.run_dir is not None:
             writable_folder(run_dir, "TrainConfig.run_dir")

@@ -381,6 +381,9 @@ class TrainConfig:
                                  "<run>/videos and TensorBoard (needs the viewer extra and EGL); 0 = none")
     video_length: int = opt(250, "policy steps of each --video-interval clip")
     video_envs: int = opt(4, "worlds of each --video-interval clip, each with its own skill")
+    init_from: str = opt(
+        "", "start a new run from this checkpoint's policy, critic, φ and λ (not its optimisers, iteration or random "
+            "streams), e.g. a second stage with other PPO settings, which --resume refuses; empty = from scratch")
     random_episode_start: bool = opt(
         True, "start the worlds at random points of their first episode, so resets spread over time "
               "(rsl-rl's init_at_random_ep_len); not on a resume that restores the env's episodes"
