@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from robots import USD_DIR, Body, Collision, Drive, Joint, Leg, Robot, Source, usd_files
-from tools.usd_author import _matrix_to_quat, robot_usd_texts
+from tools.rotations import matrix_to_quat, quat_xyzw_to_matrix
+from tools.usd_author import robot_usd_texts
 
 UNLIMITED = 1e5
 """Newton's importers give 1e6 where a file sets no effort or velocity limit: anything above this is none."""
@@ -70,17 +71,10 @@ def _r(v) -> float:
     return float(f"{float(v):.12g}")
 
 
-def _quat_xyzw_to_matrix(q) -> np.ndarray:
-    x, y, z, w = (float(v) for v in q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
 def _tf(t) -> np.ndarray:
     """Newton transform (p, q xyzw) → 4×4."""
     m = np.eye(4)
-    m[:3, :3] = _quat_xyzw_to_matrix(t[3:7])
+    m[:3, :3] = quat_xyzw_to_matrix(t[3:7])
     m[:3, 3] = [float(v) for v in t[:3]]
     return m
 
@@ -88,7 +82,7 @@ def _tf(t) -> np.ndarray:
 def _pose(m: np.ndarray) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(position, quaternion wxyz) of a 4×4, rounded off below 1e-12 so that the text is stable."""
     clean = lambda v: tuple(0.0 if abs(x) < 1e-12 else _r(x) for x in v)  # noqa: E731
-    return clean(m[:3, 3]), clean(_matrix_to_quat(m[:3, :3]))
+    return clean(m[:3, 3]), clean(matrix_to_quat(m[:3, :3]))
 
 
 def _x_to(axis: np.ndarray) -> np.ndarray:

@@ -23,6 +23,7 @@ import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdShade
 
 from robots import USD_DIR, Body, Collision, Robot, get_robot, usd_files
+from tools.rotations import matrix_to_quat
 
 PHYSICS_HZ = 400
 GRAVITY = 9.81
@@ -44,26 +45,8 @@ def principal_inertia(inertia: tuple[float, ...]) -> tuple[np.ndarray, np.ndarra
             axes[:, k] *= -1.0
     if np.linalg.det(axes) < 0:
         axes[:, 2] *= -1.0
-    q = _matrix_to_quat(axes)
+    q = matrix_to_quat(axes)
     return moments, q
-
-
-def _matrix_to_quat(r: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z), w ≥ 0, of a proper rotation matrix (Shepperd's method)."""
-    tr = np.trace(r)
-    if tr > 0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = np.array([0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s])
-    else:
-        k = int(np.argmax(np.diag(r)))
-        i, j = (k + 1) % 3, (k + 2) % 3
-        s = 2.0 * math.sqrt(1.0 + r[k, k] - r[i, i] - r[j, j])
-        q = np.zeros(4)
-        q[0] = (r[j, i] - r[i, j]) / s
-        q[1 + k] = 0.25 * s
-        q[1 + i] = (r[i, k] + r[k, i]) / s
-        q[1 + j] = (r[j, k] + r[k, j]) / s
-    return -q if q[0] < 0 else q
 
 
 def _quatf(q: tuple[float, ...] | np.ndarray) -> Gf.Quatf:
