@@ -5,7 +5,7 @@ Licence: BSD-3-Clause, Unitree Robotics (robots/LICENSE.go2).
 
 Written by
 
-    csd scene import go2.xml --name go2 --licence 'BSD-3-Clause, Unitree Robotics (robots/LICENSE.go2)' --revision 'mujoco_menagerie 2ffe3e33bbf5785a4c5a2290dd909b7a051845bf, sha256 fb884943f0c676ce41c5089658ebda3a9089d67382effee6ecea1b144734c3d8' --kp 80 --kd 2 --velocity-limit 30 --action-scale 0.25
+    csd scene import go2.xml --name go2 --licence 'BSD-3-Clause, Unitree Robotics (robots/LICENSE.go2)' --revision 'mujoco_menagerie 2ffe3e33bbf5785a4c5a2290dd909b7a051845bf, sha256 fb884943f0c676ce41c5089658ebda3a9089d67382effee6ecea1b144734c3d8' --kp 80 --kd 2 --velocity-limit 30 --action-scale 0.125
 
 Regenerate it with that command rather than edit it; the USD beside it is authored from it.
 """
@@ -596,7 +596,7 @@ ROBOT = Robot(
     touchdown_height=0.28837,
     spawn_height=0.33837,
     base_height_target=0.33837,
-    action_scale=0.25,
+    action_scale=0.125,
     ground_friction=1.0,
     source=Source(
         file='go2.xml',
