@@ -1,11 +1,11 @@
 """anymal_d as data, imported from anymal.urdf.
 
 Revision: anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25.
-Licence: BSD-3, ANYbotics (the package.xml of anymal_d_simple_description).
+Licence: BSD-3-Clause, ANYbotics (robots/LICENSE.anymal_d).
 
 Written by
 
-    csd scene import anymal.urdf --name anymal_d --licence 'BSD-3, ANYbotics (the package.xml of anymal_d_simple_description)' --revision 'anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25' --kp 150 --kd 5 --saturation-effort 120 --armature 0.06 --stance 0 0.4 -0.8 0 0.4 -0.8 0 -0.4 0.8 0 -0.4 0.8
+    csd scene import anymal.urdf --name anymal_d --licence 'BSD-3-Clause, ANYbotics (robots/LICENSE.anymal_d)' --revision 'anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25' --kp 150 --kd 5 --saturation-effort 120 --armature 0.06 --stance 0 0.4 -0.8 0 0.4 -0.8 0 -0.4 0.8 0 -0.4 0.8
 
 Regenerate it with that command rather than edit it; the USD beside it is authored from it.
 """
@@ -746,6 +746,6 @@ ROBOT = Robot(
     source=Source(
         file='anymal.urdf',
         revision='anymal_d_simple_description 4b237da3ff63040f6b4c3f0b2d42d841b4c05d25',
-        licence='BSD-3, ANYbotics (the package.xml of anymal_d_simple_description)',
+        licence='BSD-3-Clause, ANYbotics (robots/LICENSE.anymal_d)',
     ),
 )
