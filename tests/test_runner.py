@@ -751,6 +751,26 @@ def test_init_from_takes_the_networks_phi_and_lambda_but_not_the_optimisers_or_t
     assert runner.alg.entropy_coef == 0.01 and not any(INIT_FROM[k] for k in ("optimizer", "iteration", "rng_env"))
 
 
+def test_init_from_std_sets_the_action_noise_and_keeps_the_rest(tmp_path):
+    first = train(_cfg(tmp_path / "a", iterations=2), env=_env())
+    saved = _weights(first / "model_2.pt")
+    runner = build_run(_cfg(tmp_path / "b"), tmp_path / "b", _env())
+    init_from(runner, first / "model_2.pt", std=0.37)
+    loaded = _weights_of(runner)
+    std = "actor_state_dict.distribution.std_param"
+    assert not torch.allclose(saved[std], torch.full_like(saved[std], 0.37))  # so the check below is not trivial
+    torch.testing.assert_close(loaded[std], torch.full_like(saved[std], 0.37), rtol=0, atol=0)
+    for key in saved.keys() - {std}:
+        assert torch.equal(loaded[key], saved[key]), key
+
+
+def test_init_from_std_without_a_checkpoint_is_refused_by_name(tmp_path):
+    with pytest.raises(ValueError, match="TrainConfig.init_from_std.*needs --init-from"):
+        dataclasses.replace(_cfg(tmp_path), init_from_std=0.5)
+    with pytest.raises(ValueError, match="TrainConfig.init_from_std.*>= 0"):
+        dataclasses.replace(_cfg(tmp_path), init_from="x.pt", init_from_std=-1.0)
+
+
 def _weights_of(runner: SkillRunner) -> dict[str, torch.Tensor]:
     a = runner.alg
     parts = {"actor_state_dict": a._raw_actor, "critic_state_dict": a._raw_critic, "encoder_state_dict": a.encoder,

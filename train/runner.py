@@ -40,10 +40,14 @@ INIT_FROM = {"actor": True, "critic": True, "encoder": True, "optimizer": False,
 streams start afresh, as the new run's settings have them."""
 
 
-def init_from(runner: SkillRunner, path: str | Path, loaded: dict | None = None) -> None:
+def init_from(runner: SkillRunner, path: str | Path, loaded: dict | None = None, std: float = 0.0) -> None:
     """Load the :data:`INIT_FROM` parts of the checkpoint ``path`` (``loaded``: its contents, where read already)
-    into a new run; a checkpoint of another method, skill dimension or network shape is refused by name."""
+    into a new run; a checkpoint of another method, skill dimension or network shape is refused by name.
+    ``std`` > 0 replaces the loaded action noise std (``TrainConfig.init_from_std``)."""
     runner.load(path, load_cfg=INIT_FROM, loaded=loaded)
+    if std > 0:
+        with torch.no_grad():
+            runner.alg.get_policy().distribution.std_param.fill_(std)
 
 
 def resumed_config(stored: TrainConfig, asked: TrainConfig, checkpoint: str | Path,
@@ -127,7 +131,7 @@ def train(cfg: TrainConfig, resume: str | None = None, env: SkillEnv | None = No
         if resume is not None:
             runner.load(resume, loaded=loaded)
         elif start is not None:
-            init_from(runner, cfg.init_from, start)
+            init_from(runner, cfg.init_from, start, cfg.init_from_std)
         remaining = cfg.iterations - runner.current_learning_iteration
         if runner.run_dir is not None:
             writable_folder(run_dir, "TrainConfig.run_dir")

@@ -384,6 +384,9 @@ class TrainConfig:
     init_from: str = opt(
         "", "start a new run from this checkpoint's policy, critic, φ and λ (not its optimisers, iteration or random "
             "streams), e.g. a second stage with other PPO settings, which --resume refuses; empty = from scratch")
+    init_from_std: float = opt(
+        0.0, "with --init-from: the action noise std that the policy starts from, in place of the checkpoint's (a "
+             "second stage that narrows a wide policy at once rather than over its iterations); 0 = the checkpoint's")
     random_episode_start: bool = opt(
         True, "start the worlds at random points of their first episode, so resets spread over time "
               "(rsl-rl's init_at_random_ep_len); not on a resume that restores the env's episodes"
@@ -405,6 +408,9 @@ class TrainConfig:
         _require(self.max_minutes >= 0, c, "max_minutes", f"must be >= 0, got {self.max_minutes}")
         _require(self.keep_checkpoints >= 0, c, "keep_checkpoints", f"must be >= 0, got {self.keep_checkpoints}")
         _require(self.video_interval >= 0, c, "video_interval", f"must be >= 0, got {self.video_interval}")
+        _require(self.init_from_std >= 0, c, "init_from_std", f"must be >= 0, got {self.init_from_std}")
+        _require(not self.init_from_std or self.init_from, c, "init_from_std", "needs --init-from, the checkpoint "
+                 "whose policy it sets; a run from scratch starts from --init-noise-std")
         for name in ("video_length", "video_envs"):
             _require(getattr(self, name) > 0, c, name, f"must be > 0, got {getattr(self, name)}")
         paths = {".".join(path) for path, _, _ in leaves(TrainConfig)}
