@@ -36,17 +36,18 @@ def _options(cls: type, args: argparse.Namespace, **given):
     return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if hasattr(args, f.name)} | given)
 
 
-def _out(args: argparse.Namespace, default: Path | None = None) -> Path:
+def _out(args: argparse.Namespace, default: Path | None = None, loaded: dict | None = None) -> Path:
     """The command's output folder (``--out``, else ``default``, else ``<run>/eval``), made and checked
     before the command's rollouts, so none is lost to a folder that cannot be written; the device and
     the checkpoint are checked first, so a wrong one leaves no folder behind, and the folders it makes
-    are noted in ``args.made_folders`` for :func:`_command` to remove again after an error."""
+    are noted in ``args.made_folders`` for :func:`_command` to remove again after an error. ``loaded``: the
+    command's one ``--checkpoint`` as already read, so that ``--robot`` does not read it again."""
     if getattr(args, "device", None):
         resolve_device(args.device, name="--device")
     for checkpoint in [args.checkpoint] if getattr(args, "checkpoint", None) else getattr(args, "checkpoints", []):
         existing_file(checkpoint, "checkpoint")
         if getattr(args, "robot", None):
-            require_robot(args.robot, read_checkpoint(checkpoint), checkpoint)
+            require_robot(args.robot, read_checkpoint(checkpoint) if loaded is None else loaded, checkpoint)
     folder = Path(args.out) if args.out else default or Path(args.checkpoint).resolve().parent / "eval"
     made = [p for p in (folder, *folder.parents) if not p.exists()]
     folder = writable_folder(folder, "--out" if args.out else "the output folder (--out)")
@@ -89,8 +90,9 @@ def _command(func: Callable[[argparse.Namespace], None]) -> Callable[[argparse.N
 
 
 def _speed(args: argparse.Namespace) -> None:
-    out = _out(args)
-    run = open_run(args.checkpoint, args.device, args.num_envs, args.trajectories, args.steps)
+    loaded = read_checkpoint(args.checkpoint)
+    out = _out(args, loaded=loaded)
+    run = open_run(args.checkpoint, args.device, args.num_envs, args.trajectories, args.steps, loaded)
     with recording(args.record, run) as rec:
         r = sp.evaluate_speed(run, out, args.trajectories, args.steps, args.bins, seed=args.seed, recorder=rec)
     what = run.config.env.scene.robot if getattr(run.env, "scene", None) is not None else run.env.kind
@@ -99,8 +101,10 @@ def _speed(args: argparse.Namespace) -> None:
 
 
 def _coverage(args: argparse.Namespace) -> None:
-    out = _out(args)
-    run = open_run(args.checkpoint, args.device, args.num_envs, args.directions * args.magnitudes, args.steps)
+    loaded = read_checkpoint(args.checkpoint)
+    out = _out(args, loaded=loaded)
+    run = open_run(args.checkpoint, args.device, args.num_envs, args.directions * args.magnitudes, args.steps,
+                   loaded)
     with recording(args.record, run) as rec:
         r = cov.evaluate_coverage(run, out, args.directions, args.magnitudes, args.steps, args.cell, rec)
     print(f"coverage: {r['occupied_cells']} cells, distance mean {r['distance_mean']:.2f} m, "
@@ -124,7 +128,7 @@ def _goal(args: argparse.Namespace) -> None:
         else cfg.env.episode_length
     if args.steps:
         steps_per_goal = max(1, args.steps // per_world)
-    out = _out(args)
+    out = _out(args, loaded=loaded)
     run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world, loaded)
     caption = None
     if args.video:
@@ -174,7 +178,7 @@ def _export(args: argparse.Namespace) -> None:
                          f"pip install {' '.join(missing)}")
     loaded = read_checkpoint(args.checkpoint)
     require_latent_space(run_config(loaded, args.checkpoint), args.checkpoint)
-    out = _out(args, Path(args.checkpoint).resolve().parent / "export")
+    out = _out(args, Path(args.checkpoint).resolve().parent / "export", loaded)
     run = load_run(args.checkpoint, args.device, 1, loaded=loaded)
     info = export_run(run, out)
     worst = max(info["onnx_max_abs_error"].values())
