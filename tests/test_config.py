@@ -8,8 +8,12 @@ import json
 import typing
 
 import pytest
+import torch
+from rsl_rl.modules.distribution import GaussianDistribution
+from torch.distributions import Normal
 
 from csd import config as C
+from kernels.layout import NUM_JOINTS
 from train.cli import build_parser
 
 
@@ -27,7 +31,19 @@ def test_defaults_are_the_papers():
     assert cfg.objective.lambda_init == 30.0 and cfg.objective.lambda_lr == 1e-4 and cfg.objective.slack == 1e-6
     assert cfg.objective.encoder_lr == 5e-3 and cfg.objective.smooth_l1_beta == 5.0
     assert (cfg.ppo.num_steps_per_env, cfg.ppo.num_learning_epochs, cfg.ppo.num_mini_batches) == (24, 15, 4)
-    assert cfg.ppo.desired_kl == 8e-3 and cfg.ppo.entropy_coef == 0.1
+    assert cfg.ppo.desired_kl == 8e-3
+
+
+def test_the_entropy_default_is_the_papers_skrl_scale_on_rsl_rls_sum():
+    """The paper's 0.1 scales skrl's entropy, a mean over the (batch, action) entries; rsl-rl's coefficient scales
+    its distribution's entropy, summed over the actions: the default gives the same bonus for any std."""
+    gen = torch.Generator().manual_seed(4)
+    dist = GaussianDistribution(NUM_JOINTS)
+    with torch.no_grad():
+        dist.std_param.copy_(torch.rand(NUM_JOINTS, generator=gen) * 5 + 0.05)
+    dist.update(torch.randn(7, NUM_JOINTS, generator=gen))
+    skrl = 0.1 * Normal(dist.mean, dist.std).entropy().mean()
+    assert (C.PPOConfig().entropy_coef * dist.entropy.mean()).item() == pytest.approx(skrl.item(), rel=1e-6)
 
 
 def test_flags_are_kebab_case_leaf_names_and_override():

@@ -33,7 +33,7 @@ EPISODE = 7  # episodes end inside the rollout, so time-out bootstrapping is in 
 ITERATIONS = 2
 
 CASES = [("ours", "adaptive", 8e-3), ("lsd", "adaptive", 1e-7), ("metra", "fixed", 8e-3)]
-ROLLOUT_LOGS = {"weighted_intrinsic_reward", "extrinsic_reward"}
+ROLLOUT_LOGS = {"weighted_intrinsic_reward", "extrinsic_reward", "encoder_live_units"}
 
 
 def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, tf32: bool = False, **objective) -> C.TrainConfig:

@@ -361,3 +361,81 @@ def test_encoder_inputs_select_the_columns_the_env_contract_declares():
     encoder = SkillEncoder(7, 2, (8,), columns=(3, 5))
     s = torch.randn(4, 7)
     torch.testing.assert_close(encoder(s), encoder.mlp(s[:, 3:5]))
+
+
+def _disc(count: int, radius: float, gen: torch.Generator) -> torch.Tensor:
+    r = radius * torch.rand(count, generator=gen).sqrt()
+    a = 2 * np.pi * torch.rand(count, generator=gen)
+    return torch.stack((r * a.cos(), r * a.sin()), dim=1)
+
+
+def test_live_units_are_the_smallest_layers_fraction_of_units_positive_somewhere_against_numpy():
+    torch.manual_seed(1)
+    encoder = SkillEncoder(6, 2, (16, 8))
+    s, s_next = torch.randn(40, 6), torch.randn(40, 6)
+    x = torch.cat((s, s_next)).numpy()
+    fractions = []
+    for layer in encoder.mlp:
+        if isinstance(layer, torch.nn.Linear):
+            x = x @ layer.weight.detach().numpy().T + layer.bias.detach().numpy()
+        else:
+            fractions.append((x > 0).any(axis=0).mean())
+            x = np.maximum(x, 0)
+    assert encoder.live_units(s, s_next).item() == pytest.approx(min(fractions))
+    with torch.no_grad():
+        encoder.mlp[2].bias[:5] = -1e6  # five of the second layer's eight units never fire
+    assert encoder.live_units(s, s_next).item() == pytest.approx(3 / 8)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("activation, recovers", [("relu", False), ("lrelu", True)])
+def test_a_relu_phi_left_constant_by_motion_without_z_never_learns_again_a_leaky_one_does(activation, recovers):
+    """Ours' encoder update on robot-scale transitions: while the motion carries nothing of z, its best answer is
+    Δφ = 0, which a ReLU φ reaches by switching its units off for good; once the base drifts along z, only the
+    leaky φ learns it."""
+    from csd.learn.encoder_update import EncoderUpdate
+
+    gen = torch.Generator().manual_seed(0)
+    torch.manual_seed(0)
+    cfg = ObjectiveConfig(method="ours")
+    objective = make_objective(cfg, 300)
+    encoder = objective.build_encoder(37, 2, SkillConfig(encoder_activation=activation), None)  # the paper's sizes
+    update = EncoderUpdate(objective, cfg, encoder, LagrangeMultiplier(cfg.lambda_init, cfg.lambda_lr), 37, "cpu")
+    # Per-step changes of base position, velocities, quaternion, joint positions and velocities.
+    scale = torch.tensor([0.3] * 3 + [0.5] * 3 + [1.0] * 3 + [0.2] * 4 + [0.3] * 12 + [5.0] * 12)
+    step = torch.tensor([0.01] * 3 + [0.1] * 3 + [0.5] * 3 + [0.01] * 4 + [0.05] * 12 + [2.0] * 12)
+
+    def update_on(drift: float) -> dict:
+        s = torch.randn(1536, 37, generator=gen) * scale
+        s_next = s + torch.randn(1536, 37, generator=gen) * step
+        z = _disc(1536, 50.0, gen)
+        s_next[:, :2] += drift * z / 300  # the base travels drift·z over an episode
+        return update.run(s, s_next, z) | {"live": encoder.live_units(s, s_next).item()}
+
+    for _ in range(60):
+        logs = update_on(0.0)
+    assert (logs["live"] > 0) == recovers
+    for _ in range(60):
+        logs = update_on(0.15)
+    if recovers:  # typically 0.43
+        assert logs["skill_error_ratio"] < 0.6, logs
+    else:
+        assert logs["live"] == 0 and logs["skill_error_ratio"] == pytest.approx(1.0), logs
+
+
+def test_the_skill_error_ratio_of_a_constant_phi_is_1_whatever_skills_the_transitions_hold():
+    """Where large skills fall early, the transitions hold mostly small ones: a constant φ's skill error is their
+    mean ‖z‖², below R²/2, and only the ratio tells that φ explains nothing."""
+    from csd.learn.encoder_update import EncoderUpdate
+
+    gen = torch.Generator().manual_seed(2)
+    cfg = ObjectiveConfig(method="ours")
+    objective = make_objective(cfg, N)
+    encoder = objective.build_encoder(6, 2, _skill(), None)
+    with torch.no_grad():
+        encoder.mlp[0].bias.fill_(-1e6)
+    update = EncoderUpdate(objective, cfg, encoder, LagrangeMultiplier(cfg.lambda_init, cfg.lambda_lr), 6, "cpu")
+    z = _disc(256, 20.0, gen)  # the survivors of a disc of radius 50
+    logs = update.run(torch.randn(256, 6, generator=gen), torch.randn(256, 6, generator=gen), z)
+    assert logs["skill_error"] == pytest.approx(z.square().sum(1).mean().item(), rel=1e-5)
+    assert logs["skill_error"] < 50.0**2 / 2 and logs["skill_error_ratio"] == pytest.approx(1.0, rel=1e-6)

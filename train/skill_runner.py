@@ -262,7 +262,8 @@ class SkillRunner(OnPolicyRunner):
     def _write_scalars(self, writer, it: int, loss_dict: dict, episode_means: dict, sps: float,
                        collect_s: float, learn_s: float) -> None:
         skill_keys = ("weighted_intrinsic_reward", "extrinsic_reward", "encoder", "encoder_objective", "constraint",
-                      "constraint_violation", "skill_error", "lambda")
+                      "constraint_violation", "skill_error", "skill_sq", "skill_error_ratio", "encoder_live_units",
+                      "lambda")
         for key, value in loss_dict.items():
             writer.add_scalar(f"{'Skill' if key in skill_keys else 'Loss'}/{key}", value, it)
         writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, it)
@@ -313,6 +314,7 @@ class SkillRunner(OnPolicyRunner):
             "actor_hidden": list(c.ppo.actor_hidden),
             "critic_hidden": list(c.ppo.critic_hidden),
             "encoder_hidden": list(c.skill.encoder_hidden),
+            "encoder_activation": c.skill.encoder_activation,
             "obs_normalization": c.ppo.obs_normalization,
         }
 

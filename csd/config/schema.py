@@ -14,6 +14,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args, get_origin
 
+from kernels.layout import NUM_JOINTS
 from kernels.rewards import TERMS
 
 Method = Literal["ours", "lsd", "metra", "ase", "cassi", "dominic"]
@@ -231,7 +232,12 @@ class SkillConfig:
         "full", "what the encoder/discriminator reads of the state: all of it, the base x, y only, or the "
                 "base linear velocity only"
     )
-    encoder_hidden: tuple[int, ...] = opt((256, 128, 64), "encoder MLP hidden sizes (ReLU)")
+    encoder_hidden: tuple[int, ...] = opt((256, 128, 64), "encoder MLP hidden sizes")
+    encoder_activation: Literal["relu", "lrelu"] = opt(
+        "relu", "the encoder's hidden activation: the paper's ReLU, or leaky ReLU (slope 0.01), whose units never "
+                "stop passing a gradient: a ReLU φ that turns constant on every state it sees never learns again "
+                "(Skill/encoder_live_units)"
+    )
 
     def __post_init__(self) -> None:
         _check_fields(self)
@@ -317,7 +323,13 @@ class PPOConfig:
     )
     clip_param: float = opt(0.2, "PPO ratio clip")
     use_clipped_value_loss: bool = opt(True, "clip the value loss (value clip = clip_param)")
-    entropy_coef: float = opt(0.1, "entropy bonus (the paper's table prints 0.1)")
+    # The paper's table names skrl's PPO keys (entropy/value loss scale, KL threshold, rollouts, mini-batches):
+    # its 0.1 is skrl's entropy_loss_scale, on the entropy averaged over the action dims, where rsl-rl sums them.
+    entropy_coef: float = opt(
+        0.1 / NUM_JOINTS,
+        "entropy bonus on the entropy summed over the action dims (rsl-rl's); the default is the paper's 0.1, "
+        "which is skrl's entropy_loss_scale on their mean, over the 12 actions",
+    )
     value_loss_coef: float = opt(1.0, "value loss scale")
     learning_rate: float = opt(1e-3, "initial Adam learning rate")
     schedule: Literal["adaptive", "fixed"] = opt("adaptive", "learning-rate schedule")

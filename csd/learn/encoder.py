@@ -37,6 +37,18 @@ def encoder_columns(encoder_input: str, base_position: slice, base_velocity: sli
     return base_velocity.start, base_velocity.stop
 
 
+def live_fraction(mlp: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """The smallest fraction, over the hidden layers of ``mlp``, of units whose pre-activation is > 0 on at least
+    one row of ``x``, a float scalar tensor. A ReLU unit that is ≤ 0 on every state passes no gradient, and once a
+    whole layer is, φ is constant and stays so."""
+    fractions = []
+    for layer in mlp:
+        if not isinstance(layer, nn.Linear):  # spectral_norm's parametrised layers subclass it
+            fractions.append((x > 0).any(dim=0).float().mean())
+        x = layer(x)
+    return torch.stack(fractions).min()
+
+
 class _Columns(nn.Module):
     """A module that reads the columns ``columns`` (start, stop) of a (B, S) state, or all of them (``None``)."""
 
@@ -53,9 +65,14 @@ class _Columns(nn.Module):
         """The columns this encoder reads of a (B, S) state."""
         return state if self.columns is None else state[:, self.columns[0]:self.columns[1]]
 
+    def live_units(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
+        """:func:`live_fraction` of this encoder's MLPs on a batch of transitions (the smallest over its MLPs), a
+        float scalar tensor; 1 for an encoder without hidden units."""
+        return state.new_ones(())
+
 
 class SkillEncoder(_Columns):
-    """φ: an MLP (ReLU between the hidden layers, linear output) from the raw state to the latent.
+    """φ: an MLP (``activation`` between the hidden layers, linear output) from the raw state to the latent.
 
     Args:
         state_dim: S, the width of the ``state`` observation group.
@@ -65,18 +82,20 @@ class SkillEncoder(_Columns):
         pair: φ reads a transition, φ(s, s′) of the concatenated pair (ASE's encoder of AMP observation
             pairs), instead of a state; then only :meth:`transition` applies.
         spectral: spectral normalisation of every linear layer (``torch.nn.utils.parametrizations``, one
-            power iteration per forward), so that every layer, and with ReLU φ, is 1-Lipschitz in L2:
+            power iteration per forward), so that every layer, and with (leaky) ReLU φ, is 1-Lipschitz in L2:
             ‖φ(s′) − φ(s)‖ ≤ ‖s′ − s‖ holds by construction. This is LSD's own Lipschitz constraint
             (``spectral_normalization`` of the trajectory encoder in seohongpark/LSD, coefficient 1).
+        activation: rsl-rl's name of the hidden activation (``SkillConfig.encoder_activation``).
     """
 
     def __init__(self, state_dim: int, skill_dim: int, hidden_dims: tuple[int, ...] = (256, 128, 64),
-                 columns: tuple[int, int] | None = None, pair: bool = False, spectral: bool = False) -> None:
+                 columns: tuple[int, int] | None = None, pair: bool = False, spectral: bool = False,
+                 activation: str = "relu") -> None:
         super().__init__(state_dim, columns)
         if not hidden_dims:
             raise ValueError("SkillEncoder.hidden_dims must name at least one hidden layer")
         self.pair = pair
-        self.mlp = MLP(self.input_dim * (2 if pair else 1), skill_dim, tuple(hidden_dims), activation="relu")
+        self.mlp = MLP(self.input_dim * (2 if pair else 1), skill_dim, tuple(hidden_dims), activation=activation)
         if spectral:
             for i, layer in enumerate(self.mlp):
                 if isinstance(layer, nn.Linear):
@@ -103,9 +122,13 @@ class SkillEncoder(_Columns):
         phi = mlp_forward(self.mlp, torch.cat((s, s_next), dim=0), blocks=2)
         return phi[s.shape[0]:] - phi[: s.shape[0]]
 
+    def live_units(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
+        s, s_next = self.select(state), self.select(next_state)
+        return live_fraction(self.mlp, torch.cat((s, s_next), dim=1 if self.pair else 0))
+
 
 class Discriminators(_Columns):
-    """An ensemble of discriminators q_m(z | s) over K discrete skills: M independent MLPs (ReLU) from the
+    """An ensemble of discriminators q_m(z | s) over K discrete skills: M independent MLPs (``activation``) from the
     state to K logits. The members differ only by their initialisation and see the same batches, as in
     DISDAIN (Strouse et al. 2021), whose bonus is their disagreement.
 
@@ -115,21 +138,26 @@ class Discriminators(_Columns):
         members: M.
         hidden_dims: hidden layer sizes of each member.
         columns: the state columns they read (:func:`encoder_columns`).
+        activation: rsl-rl's name of the hidden activation.
     """
 
     def __init__(self, state_dim: int, num_skills: int, members: int, hidden_dims: tuple[int, ...],
-                 columns: tuple[int, int] | None = None) -> None:
+                 columns: tuple[int, int] | None = None, activation: str = "relu") -> None:
         super().__init__(state_dim, columns)
         if members < 1:
             raise ValueError(f"Discriminators.members must be >= 1, got {members}")
         self.members = nn.ModuleList(
-            MLP(self.input_dim, num_skills, tuple(hidden_dims), activation="relu") for _ in range(members)
+            MLP(self.input_dim, num_skills, tuple(hidden_dims), activation=activation) for _ in range(members)
         )
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         """Logits of every member, float (M, B, K), for raw states (B, S)."""
         x = self.select(state)
         return torch.stack([member(x) for member in self.members])
+
+    def live_units(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
+        x = self.select(next_state)  # q(z | s′) reads the successor
+        return torch.stack([live_fraction(member, x) for member in self.members]).min()
 
 
 class SuccessorFeatures(_Columns):

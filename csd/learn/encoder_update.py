@@ -22,8 +22,11 @@ from csd.config import ObjectiveConfig
 from csd.learn.objectives import LagrangeMultiplier, Objective
 from csd.learn.sync_free import MiniBatchStep, fused_adam
 
-ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error")
-"""The means an encoder update logs, in the order of its device sums (and ``lambda`` after the update)."""
+ENCODER_LOGS = ("encoder", "encoder_objective", "constraint", "constraint_violation", "skill_error", "skill_sq")
+"""The means an encoder update logs, in the order of its device sums (and ``lambda`` and ``skill_error_ratio``
+after the update). ``skill_sq`` is the mean ‖z‖² of the same transitions, the skill error of a φ that ignores
+the motion: episodes that end early drop their skills' later steps, so where large skills fall, the mean skill
+error falls below R²/2 with φ constant; ``skill_error_ratio`` (skill_error / skill_sq) stays at 1 then."""
 
 
 class EncoderUpdate:
@@ -119,6 +122,7 @@ class EncoderUpdate:
             mean_constraint,
             (terms.constraint < 0).float().mean(),
             self.objective.skill_error(y.detach(), z).mean(),
+            z.square().sum(dim=-1).mean(),
         ))
 
     def _all_reduce(self, x: torch.Tensor) -> torch.Tensor:
@@ -135,4 +139,5 @@ class EncoderUpdate:
                 raise FloatingPointError(f"encoder {name} is {value}; refusing to continue (nothing was saved)")
         if not math.isfinite(lam):
             raise FloatingPointError(f"Lagrange multiplier is {lam}; refusing to continue (nothing was saved)")
-        return dict(zip(ENCODER_LOGS, means)) | {"lambda": lam}
+        logs = dict(zip(ENCODER_LOGS, means))
+        return logs | {"lambda": lam, "skill_error_ratio": logs["skill_error"] / max(logs["skill_sq"], 1e-12)}

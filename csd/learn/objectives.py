@@ -142,7 +142,7 @@ class Objective(ABC):
                       device: str | torch.device = "cpu") -> nn.Module:
         """The method's encoder, on ``device``, for states of width S and skills of ``width`` columns."""
         return SkillEncoder(state_dim, width, skill.encoder_hidden, columns,
-                            spectral=self.cfg.lipschitz == "spectral").to(device)
+                            spectral=self.cfg.lipschitz == "spectral", activation=skill.encoder_activation).to(device)
 
     def embed(self, encoder: nn.Module, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
         """What rewards and losses read of a transition: Δφ, float (B, d)."""
@@ -245,7 +245,8 @@ class ASE(_Unconstrained):
 
     def build_encoder(self, state_dim: int, width: int, skill: SkillConfig, columns: tuple[int, int] | None,
                       device: str | torch.device = "cpu") -> nn.Module:
-        return SkillEncoder(state_dim, width, skill.encoder_hidden, columns, pair=True).to(device)
+        return SkillEncoder(state_dim, width, skill.encoder_hidden, columns, pair=True,
+                            activation=skill.encoder_activation).to(device)
 
     def embed(self, encoder: nn.Module, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
         return F.normalize(encoder.transition(state, next_state), dim=-1)
@@ -268,7 +269,8 @@ class CASSI(_Unconstrained):
 
     def build_encoder(self, state_dim: int, width: int, skill: SkillConfig, columns: tuple[int, int] | None,
                       device: str | torch.device = "cpu") -> nn.Module:
-        return Discriminators(state_dim, width, self.cfg.ensemble_size, skill.encoder_hidden, columns).to(device)
+        return Discriminators(state_dim, width, self.cfg.ensemble_size, skill.encoder_hidden, columns,
+                              skill.encoder_activation).to(device)
 
     @staticmethod
     def _log_q(y: torch.Tensor, z: torch.Tensor) -> torch.Tensor:

@@ -164,6 +164,8 @@ class SkillPPO(PPO):
         self.next_states = torch.zeros(storage.num_transitions_per_env, storage.num_envs, state_dim, device=device)
         # The rollout's (mean intrinsic reward, sum over its steps of the mean extrinsic reward), on the device.
         self._reward_sums = torch.zeros(2, device=device)
+        # φ's smallest fraction of live hidden units on the rollout's transitions (``live_units``).
+        self._live_units = torch.ones(1, device=device)
         # The env's reward per rollout step (T, N, 1), kept apart from the time-out bootstrap rsl-rl adds to it.
         self._extrinsic = (torch.zeros(storage.num_transitions_per_env, storage.num_envs, 1, device=device)
                            if self.objective_config.positive_rewards else None)
@@ -238,6 +240,7 @@ class SkillPPO(PPO):
                 extrinsic = self._extrinsic[:steps]
                 st.rewards[:steps] += (extrinsic + intrinsic).clamp(min=0.0) - extrinsic
             self._reward_sums[0] = intrinsic.mean()
+            self._live_units[0] = self.encoder.live_units(states, next_states)
         super().compute_returns(obs)
 
     # ----------------------------------------------------------------------------------------------
@@ -250,7 +253,8 @@ class SkillPPO(PPO):
         skills = self.storage.observations["skill"].flatten(0, 1)
         next_states = self.next_states.flatten(0, 1)
         finite = torch.isfinite(self.storage.rewards[:steps]).all().float().view(1)
-        intrinsic, extrinsic_sum, rewards_finite = torch.cat((self._reward_sums, finite)).tolist()
+        intrinsic, extrinsic_sum, live_units, rewards_finite = torch.cat((self._reward_sums, self._live_units,
+                                                                          finite)).tolist()
         extrinsic = extrinsic_sum / max(steps, 1)
         self._reward_sums.zero_()
         if not rewards_finite:
@@ -264,6 +268,7 @@ class SkillPPO(PPO):
             else:
                 loss_dict = self._update_stock(states, next_states, skills)
         loss_dict["weighted_intrinsic_reward"], loss_dict["extrinsic_reward"] = intrinsic, extrinsic
+        loss_dict["encoder_live_units"] = live_units
         return loss_dict
 
     def _update_stock(self, states: torch.Tensor, next_states: torch.Tensor, skills: torch.Tensor) -> dict[str, float]:

@@ -31,6 +31,8 @@ SUMMARY_COLUMNS: dict[str, str] = {
     "Skill/extrinsic_reward": "r_ext",
     "episode_reward/joint_vel_limits": "joint_vel_limits",
     "Skill/skill_error": "skill_error",
+    "Skill/skill_error_ratio": "skill_error / ‖z‖²",
+    "Skill/encoder_live_units": "φ live units",
 }
 """The training scalars of ``curves.md`` (each averaged over a run's last iterations), with their headings."""
 
