@@ -479,3 +479,17 @@ def test_curves_of_runs_with_one_folder_name_need_labels(tmp_path, capsys):
     assert main(["eval", "curves", "--runs", str(tmp_path / "x" / "run"), str(tmp_path / "y" / "run"),
                  "--out", str(tmp_path / "c")]) == 2
     assert "--labels must be distinct" in capsys.readouterr().err
+
+
+def test_goal_on_a_constant_phi_says_so(checkpoint, tmp_path, capsys):
+    """A checkpoint whose φ no longer fires (a ReLU layer dead on every state) tracks no goal: z is 0 throughout."""
+    dead = tmp_path / "dead.pt"
+    loaded = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    loaded["encoder_state_dict"]["mlp.0.bias"].fill_(-1e6)
+    torch.save(loaded, dead)
+    for path, constant in ((checkpoint, False), (dead, True)):
+        out = tmp_path / path.stem
+        assert main(["eval", "goal", "--checkpoint", str(path), "--device", "cpu", "--out", str(out),
+                     "--random-goals", "3", "--steps", "5"]) == 0
+        assert json.loads((out / "goal.json").read_text())["constant_latent"] == constant
+        assert ("φ of" in capsys.readouterr().err) == constant

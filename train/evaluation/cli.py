@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import functools
 import importlib.util
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -143,6 +144,10 @@ def _goal(args: argparse.Namespace) -> None:
     err = "-" if s["final_error_mean"] is None else f"{s['final_error_mean']:.3f} m"
     print(f"goal: success {s['success_rate']:.1%}, final error {err}, overshoots {s['overshoots_mean']:.2f}, "
           f"falls {s['fall_fraction']:.1%} → {out}")
+    if r["constant_latent"]:
+        print(f"warning: φ of {args.checkpoint} is constant on these rollouts: z = φ(g) − φ(s) was 0 at every step, "
+              "so the policy was given no goal (its training's Skill/encoder_live_units says when φ died)",
+              file=sys.stderr)
 
 
 def _compare(args: argparse.Namespace) -> None:

@@ -248,7 +248,9 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTr
     result = {
         **run.describe(), "worlds": W, "goals_per_world": K, "steps_per_goal": steps_per_goal, "steps": steps,
         "switch": switch, "open_loop": open_loop, "reach_radius": reach_radius,
-        "heading_tolerance": heading_tolerance if heading else None, "summary": summary, "goals": entries,
+        "heading_tolerance": heading_tolerance if heading else None, "summary": summary,
+        # φ(g) − φ(s) = 0 at every step: a constant φ gave the policy no goal at all.
+        "constant_latent": not np.any(r.skills), "goals": entries,
     }
     write_json(out / "goal.json", result)
     skills = np.concatenate((r.skills, r.skills[:, -1:]), axis=1)  # s_T shown with the last step's skill
