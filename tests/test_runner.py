@@ -808,3 +808,24 @@ def test_init_from_a_missing_or_mismatched_checkpoint_is_refused_by_name(tmp_pat
     assert main(args) == 2
     assert says in capsys.readouterr().err
     assert not list((tmp_path / "second").glob("model_*.pt"))
+
+
+@pytest.mark.parametrize("activation, says_never", [("relu", True), ("lrelu", False)])
+def test_training_says_once_when_phi_goes_constant(tmp_path, capsys, monkeypatch, activation, says_never):
+    """A φ whose first layer fires on no state is constant from the first rollout on: the run says so, once."""
+    from csd.learn.encoder import SkillEncoder
+
+    built = SkillEncoder.__init__
+
+    def dead(self, *args, **kwargs):
+        built(self, *args, **kwargs)
+        with torch.no_grad():
+            self.mlp[0].bias.fill_(-1e6)
+
+    monkeypatch.setattr(SkillEncoder, "__init__", dead)
+    cfg = dataclasses.replace(_cfg(tmp_path / "run", iterations=3),
+                              skill=C.SkillConfig(encoder_hidden=(16, 16), encoder_activation=activation))
+    train(cfg, env=_env())
+    out = capsys.readouterr().out
+    assert out.count("φ is constant on the rollout") == 1 and "iteration 0: φ is constant" in out
+    assert ("will not learn again" in out) == says_never

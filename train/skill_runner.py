@@ -179,6 +179,7 @@ class SkillRunner(OnPolicyRunner):
         deadline = self.clock() + 60.0 * self.train_config.max_minutes if self.train_config.max_minutes else math.inf
         stop = StopSignals()
         stop.install()
+        phi_dead = False
         try:
             for it in range(start, end):
                 t0 = time.perf_counter()
@@ -225,6 +226,9 @@ class SkillRunner(OnPolicyRunner):
                     postfix["dist"] = f"{episode_means[rd.CURVE_TAGS[0]]:.2f}"
                 bar.set_postfix(postfix, refresh=False)
                 bar.update(1)
+                if not phi_dead and loss_dict.get("encoder_live_units") == 0.0:
+                    phi_dead = True
+                    bar.write(self._constant_phi(it))
                 if self.run_dir is not None and self.current_learning_iteration % save_interval == 0:
                     self._checkpoint()
                 if self.clips is not None:
@@ -246,6 +250,14 @@ class SkillRunner(OnPolicyRunner):
             bar.close()
             if writer is not None:
                 writer.close()
+
+    def _constant_phi(self, it: int) -> str:
+        """What iteration ``it`` found: φ constant on its whole rollout (a hidden layer of which no unit fires)."""
+        said = (f"iteration {it}: φ is constant on the rollout (no unit of one of its hidden layers fires), so r_int "
+                "no longer depends on the motion")
+        if self.train_config.skill.encoder_activation == "relu":
+            said += "; a ReLU φ passes no gradient there and will not learn again (--encoder-activation lrelu)"
+        return said
 
     def _out_of_time(self, deadline: float) -> bool:
         """Whether the wall-time budget is spent; under torchrun rank 0's clock decides for every rank, so
