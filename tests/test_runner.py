@@ -810,22 +810,23 @@ def test_init_from_a_missing_or_mismatched_checkpoint_is_refused_by_name(tmp_pat
     assert not list((tmp_path / "second").glob("model_*.pt"))
 
 
-@pytest.mark.parametrize("activation, says_never", [("relu", True), ("lrelu", False)])
-def test_training_says_once_when_phi_goes_constant(tmp_path, capsys, monkeypatch, activation, says_never):
-    """A φ whose first layer fires on no state is constant from the first rollout on: the run says so, once."""
+@pytest.mark.parametrize("activation, dead", [("relu", True), ("lrelu", False)])
+def test_training_says_once_when_a_relu_phi_goes_constant(tmp_path, capsys, monkeypatch, activation, dead):
+    """A ReLU φ whose first layer fires on no state is constant from the first rollout on: the run says so, once.
+    A leaky one is linear there, not constant."""
     from csd.learn.encoder import SkillEncoder
 
     built = SkillEncoder.__init__
 
-    def dead(self, *args, **kwargs):
+    def never_firing(self, *args, **kwargs):
         built(self, *args, **kwargs)
         with torch.no_grad():
             self.mlp[0].bias.fill_(-1e6)
 
-    monkeypatch.setattr(SkillEncoder, "__init__", dead)
+    monkeypatch.setattr(SkillEncoder, "__init__", never_firing)
     cfg = dataclasses.replace(_cfg(tmp_path / "run", iterations=3),
                               skill=C.SkillConfig(encoder_hidden=(16, 16), encoder_activation=activation))
     train(cfg, env=_env())
     out = capsys.readouterr().out
-    assert out.count("φ is constant on the rollout") == 1 and "iteration 0: φ is constant" in out
-    assert ("will not learn again" in out) == says_never
+    assert out.count("φ is constant on the rollout") == (1 if dead else 0)
+    assert ("iteration 0: φ is constant" in out) == dead

@@ -179,7 +179,8 @@ class SkillRunner(OnPolicyRunner):
         deadline = self.clock() + 60.0 * self.train_config.max_minutes if self.train_config.max_minutes else math.inf
         stop = StopSignals()
         stop.install()
-        phi_dead = False
+        # A leaky-ReLU layer that fires nowhere is linear, not constant: only a ReLU φ is dead then.
+        phi_dead, relu = False, self.train_config.skill.encoder_activation == "relu"
         try:
             for it in range(start, end):
                 t0 = time.perf_counter()
@@ -226,9 +227,11 @@ class SkillRunner(OnPolicyRunner):
                     postfix["dist"] = f"{episode_means[rd.CURVE_TAGS[0]]:.2f}"
                 bar.set_postfix(postfix, refresh=False)
                 bar.update(1)
-                if not phi_dead and loss_dict.get("encoder_live_units") == 0.0:
+                if not phi_dead and relu and loss_dict.get("encoder_live_units") == 0.0:
                     phi_dead = True
-                    bar.write(self._constant_phi(it))
+                    bar.write(f"iteration {it}: φ is constant on the rollout (no unit of one of its hidden layers "
+                              "fires) and, with ReLU, passes no gradient: it will not learn again, and r_int no "
+                              "longer depends on the motion (--encoder-activation lrelu)")
                 if self.run_dir is not None and self.current_learning_iteration % save_interval == 0:
                     self._checkpoint()
                 if self.clips is not None:
@@ -250,14 +253,6 @@ class SkillRunner(OnPolicyRunner):
             bar.close()
             if writer is not None:
                 writer.close()
-
-    def _constant_phi(self, it: int) -> str:
-        """What iteration ``it`` found: φ constant on its whole rollout (a hidden layer of which no unit fires)."""
-        said = (f"iteration {it}: φ is constant on the rollout (no unit of one of its hidden layers fires), so r_int "
-                "no longer depends on the motion")
-        if self.train_config.skill.encoder_activation == "relu":
-            said += "; a ReLU φ passes no gradient there and will not learn again (--encoder-activation lrelu)"
-        return said
 
     def _out_of_time(self, deadline: float) -> bool:
         """Whether the wall-time budget is spent; under torchrun rank 0's clock decides for every rank, so

@@ -328,7 +328,7 @@ class PPOConfig:
     entropy_coef: float = opt(
         0.1 / NUM_JOINTS,
         "entropy bonus on the entropy summed over the action dims (rsl-rl's); the default is the paper's 0.1, "
-        "which is skrl's entropy_loss_scale on their mean, over the 12 actions",
+        f"which is skrl's entropy_loss_scale on their mean, over the {NUM_JOINTS} actions",
     )
     value_loss_coef: float = opt(1.0, "value loss scale")
     learning_rate: float = opt(1e-3, "initial Adam learning rate")
