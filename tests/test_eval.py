@@ -481,8 +481,9 @@ def test_curves_of_runs_with_one_folder_name_need_labels(tmp_path, capsys):
     assert "--labels must be distinct" in capsys.readouterr().err
 
 
-def test_goal_on_a_constant_phi_says_so(checkpoint, tmp_path, capsys):
-    """A checkpoint whose φ no longer fires (a ReLU layer dead on every state) tracks no goal: z is 0 throughout."""
+def test_goal_and_coverage_on_a_constant_phi_say_so(checkpoint, tmp_path, capsys):
+    """A checkpoint whose φ no longer fires (a ReLU layer dead on every state) tracks no goal, z being 0 throughout,
+    and its skills move φ nowhere: both evaluations say so."""
     dead = tmp_path / "dead.pt"
     loaded = torch.load(checkpoint, map_location="cpu", weights_only=False)
     loaded["encoder_state_dict"]["mlp.0.bias"].fill_(-1e6)
@@ -492,4 +493,7 @@ def test_goal_on_a_constant_phi_says_so(checkpoint, tmp_path, capsys):
         assert main(["eval", "goal", "--checkpoint", str(path), "--device", "cpu", "--out", str(out),
                      "--random-goals", "3", "--steps", "5"]) == 0
         assert json.loads((out / "goal.json").read_text())["constant_latent"] == constant
-        assert ("φ of" in capsys.readouterr().err) == constant
+        assert ("was given no goal" in capsys.readouterr().err) == constant
+        assert main(["eval", "coverage", "--checkpoint", str(path), "--device", "cpu", "--out", str(out),
+                     "--directions", "4", "--magnitudes", "1", "--steps", "5"]) == 0
+        assert ("no skill moved φ" in capsys.readouterr().err) == constant

@@ -110,6 +110,8 @@ def _coverage(args: argparse.Namespace) -> None:
         r = cov.evaluate_coverage(run, out, args.directions, args.magnitudes, args.steps, args.cell, rec)
     print(f"coverage: {r['occupied_cells']} cells, distance mean {r['distance_mean']:.2f} m, "
           f"max {r['distance_max']:.2f} m → {out}")
+    if r["latent_displacement"] is not None and not np.any(r["latent_displacement"]):
+        _constant_phi(args.checkpoint, "no skill moved φ")
 
 
 def _goal(args: argparse.Namespace) -> None:
@@ -145,9 +147,12 @@ def _goal(args: argparse.Namespace) -> None:
     print(f"goal: success {s['success_rate']:.1%}, final error {err}, overshoots {s['overshoots_mean']:.2f}, "
           f"falls {s['fall_fraction']:.1%} → {out}")
     if r["constant_latent"]:
-        print(f"warning: φ of {args.checkpoint} is constant on these rollouts: z = φ(g) − φ(s) was 0 at every step, "
-              "so the policy was given no goal (its training's Skill/encoder_live_units says when φ died)",
-              file=sys.stderr)
+        _constant_phi(args.checkpoint, "z = φ(g) − φ(s) was 0 at every step, so the policy was given no goal")
+
+
+def _constant_phi(checkpoint: str, what: str) -> None:
+    print(f"warning: φ of {checkpoint} is constant on these rollouts: {what} (its training's "
+          "Skill/encoder_live_units says when φ died)", file=sys.stderr)
 
 
 def _compare(args: argparse.Namespace) -> None:
