@@ -21,6 +21,7 @@ from csd.env.contract import SkillEnv
 from csd.env.registry import DEFAULT_KIND, build_env
 from csd.env.skills import SkillSampler
 from csd.learn.encoder import encoder_columns
+from csd.learn.encoder_update import ENCODER_LOGS
 from csd.learn.objectives import skill_prior
 from csd.learn.skill_ppo import SkillPPO
 from csd.timing import StageTimer, untimed
@@ -268,9 +269,8 @@ class SkillRunner(OnPolicyRunner):
 
     def _write_scalars(self, writer, it: int, loss_dict: dict, episode_means: dict, sps: float,
                        collect_s: float, learn_s: float) -> None:
-        skill_keys = ("weighted_intrinsic_reward", "extrinsic_reward", "encoder", "encoder_objective", "constraint",
-                      "constraint_violation", "skill_error", "skill_sq", "skill_error_ratio", "encoder_live_units",
-                      "lambda")
+        skill_keys = ("weighted_intrinsic_reward", "extrinsic_reward", "encoder_live_units", *ENCODER_LOGS,
+                      "skill_error_ratio", "lambda")
         for key, value in loss_dict.items():
             writer.add_scalar(f"{'Skill' if key in skill_keys else 'Loss'}/{key}", value, it)
         writer.add_scalar("Loss/learning_rate", self.alg.learning_rate, it)
