@@ -198,9 +198,6 @@ def test_goal_takes_one_of_steps_and_goal_time_and_each_command_tells_its_out_de
                  "1", "--out", str(out)]) == 2
     assert "--steps and --goal-time both set how long each goal is tracked" in capsys.readouterr().err
     assert not out.exists()
-    with pytest.raises(SystemExit):
-        main(["eval", "goal", "--device", "cpu"])
-    assert "the following arguments are required: --checkpoint" in capsys.readouterr().err
     commands = build_parser()._subparsers._group_actions[0].choices["eval"]._subparsers._group_actions[0].choices
     for name, default in (("compare", "eval-compare"), ("curves", "eval-curves"), ("speed", "<run>/eval"),
                           ("goal", "<run>/eval"), ("export", "<run>/export")):
@@ -497,3 +494,28 @@ def test_goal_and_coverage_on_a_constant_phi_say_so(checkpoint, tmp_path, capsys
         assert main(["eval", "coverage", "--checkpoint", str(path), "--device", "cpu", "--out", str(out),
                      "--directions", "4", "--magnitudes", "1", "--steps", "5"]) == 0
         assert ("no skill moved φ" in capsys.readouterr().err) == constant
+
+
+def test_each_goal_gets_three_episodes_closed_loop_and_one_open_loop_unless_a_time_is_given():
+    from train.evaluation.goal import CLOSED_LOOP_EPISODES, goal_steps
+
+    assert CLOSED_LOOP_EPISODES == 3
+    assert goal_steps(300, open_loop=False) == 900
+    assert goal_steps(300, open_loop=True) == 300
+    assert goal_steps(300, False, goal_time=2.0, dt=0.02) == goal_steps(300, True, goal_time=2.0, dt=0.02) == 100
+    assert goal_steps(300, False, goal_time=0.001, dt=0.02) == 1
+
+
+@pytest.mark.slow
+def test_without_a_checkpoint_eval_goal_walks_the_shipped_policy_to_its_goals(tmp_path, monkeypatch, capsys):
+    from csd.policies import SHIPPED, SHIPPED_EVAL, SHIPPED_FILE
+
+    assert build_parser().parse_args(["eval", "goal"]).checkpoint == SHIPPED
+    monkeypatch.chdir(tmp_path)
+    assert main(["eval", "goal", "--device", "cpu", "--ring", "4"]) == 0
+    assert "goal: success" in capsys.readouterr().out
+    r = json.loads((tmp_path / SHIPPED_EVAL / "goal.json").read_text())
+    assert Path(r["checkpoint"]) == SHIPPED_FILE
+    assert r["steps_per_goal"] == 3 * 300  # three training episodes closed loop
+    # The shipping bar (docs/RESULTS.md): within 0.25 m of at least 60 % of its goals, none of them fallen.
+    assert r["summary"]["success_rate"] >= 0.6 and r["summary"]["fall_fraction"] == 0

@@ -54,10 +54,22 @@ def test_the_null_viewer_runs_without_viser_and_sigterm_stops_it(monkeypatch, ca
         return taken[-1]
 
     monkeypatch.setattr(Player, "step", step_then_terminate)
-    assert main(["play", "--viewer", "null", *WORLDS]) == 128 + signal.SIGTERM
+    assert main(["play", "--viewer", "null", "--checkpoint", "", *WORLDS]) == 128 + signal.SIGTERM
     assert len(taken) == 2 and all(math.isfinite(t.speed) and math.isfinite(t.intrinsic_reward) for t in taken)
     assert all(t.goal_distance is None and t.restarted.shape == (2,) for t in taken)
     assert "playing an untrained policy" in capsys.readouterr().err
+
+
+def test_without_a_checkpoint_play_opens_the_shipped_policy_on_its_own_robot_only():
+    from csd.policies import SHIPPED, SHIPPED_FILE
+    from train.play.session import open_policy
+
+    assert PlayConfig().checkpoint == SHIPPED
+    run = open_policy(PlayConfig(num_envs=1, device="cpu"))
+    assert run.path == SHIPPED_FILE and run.config.env.scene.robot == "anymal_c"
+    assert run.config.objective.method == "ours" and run.config.skill.skill_dim == 2
+    with pytest.raises(ValueError, match="--robot go2: the policy csd ships walks the anymal_c; pass --checkpoint ''"):
+        open_policy(PlayConfig(num_envs=1, device="cpu", robot="go2"))
 
 
 def test_without_viser_the_viewer_says_what_installs_it(monkeypatch, capsys):

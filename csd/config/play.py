@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Literal
 
 from csd.config.schema import _check_fields, _require, opt
+from csd.policies import SHIPPED
 
 Viewer = Literal["viser", "gl", "usd", "null"]
 Mode = Literal["skill", "spread", "goal"]
@@ -27,9 +28,10 @@ VIDEO_STEPS = 200
 class PlayConfig:
     """One ``csd play`` session."""
 
-    checkpoint: str = opt("", "a run's model_<k>.pt or an exported inference.pt; empty = an untrained policy")
-    robot: str = opt("", "the robot of an untrained policy, one of robots/; empty = anymal_c (a checkpoint plays "
-                         "the robot it trained)")
+    checkpoint: str = opt(SHIPPED, f"a run's model_<k>.pt, an exported inference.pt, {SHIPPED} (the policy csd "
+                                   "ships) or empty (an untrained policy)")
+    robot: str = opt("", "the robot of an untrained policy (--checkpoint ''), one of robots/; empty = anymal_c (a "
+                         "checkpoint plays the robot it trained)")
     viewer: Viewer = opt("viser", "viser: in the browser, with controls; gl: a desktop window; usd: a USD file "
                                   "(--record); null: none")
     num_envs: int = opt(4, "worlds, side by side in the view")

@@ -17,6 +17,7 @@ from csd import metrics
 from csd.checks import existing_file, writable_folder
 from csd.config import report_cpu_defaults, resolve_device
 from csd.env.registry import policy_dt
+from csd.policies import SHIPPED, SHIPPED_EVAL, checkpoint_file
 from train.checkpoint import env_of, read_checkpoint, require_robot, run_config
 from train.evaluation import coverage as cov
 from train.evaluation import goal as gl
@@ -62,6 +63,11 @@ def _command(func: Callable[[argparse.Namespace], None]) -> Callable[[argparse.N
 
     @functools.wraps(func)
     def run(args: argparse.Namespace) -> None:
+        if getattr(args, "checkpoint", None) == SHIPPED:
+            args.checkpoint = str(checkpoint_file(SHIPPED))
+            args.out = args.out or str(SHIPPED_EVAL)
+        if getattr(args, "checkpoints", None):
+            args.checkpoints = [str(checkpoint_file(c)) for c in args.checkpoints]
         record, video = getattr(args, "record", None), getattr(args, "video", None)
         if record and video:
             raise ValueError(f"--record {record} and --video {video}: a rollout records into one file; pass one")
@@ -127,8 +133,8 @@ def _goal(args: argparse.Namespace) -> None:
 
     # The world and goal counts size the env, before it tells whether its state has a heading.
     worlds, per_world, _ = goals(True).shape
-    steps_per_goal = max(1, round(args.goal_time / policy_dt(cfg, *env_of(loaded)))) if args.goal_time \
-        else cfg.env.episode_length
+    steps_per_goal = gl.goal_steps(cfg.env.episode_length, args.open_loop, args.goal_time,
+                                   policy_dt(cfg, *env_of(loaded)))
     if args.steps:
         steps_per_goal = max(1, args.steps // per_world)
     out = _out(args, loaded=loaded)
@@ -203,8 +209,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
     def common(p: argparse.ArgumentParser, checkpoint: bool = True, out: str = "<run>/eval") -> None:
         if checkpoint:
-            p.add_argument("--checkpoint", required=True,
-                           help="checkpoint file (model_<k>.pt of a run, or an exported inference.pt)")
+            p.add_argument("--checkpoint", default=SHIPPED,
+                           help=f"checkpoint file (model_<k>.pt of a run, or an exported inference.pt); {SHIPPED}: the "
+                                f"policy csd ships, its results in {SHIPPED_EVAL}/ unless --out (default: {SHIPPED})")
         p.add_argument("--device", default="auto", help="cuda:N, cpu, or auto (default: auto)")
         robot(p)
         p.add_argument("--out", default=None, help=f"output folder (default: {out})")
@@ -255,8 +262,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"random goals within this distance of the spawn (and beyond {gl.GOAL_MIN_DISTANCE} m) [m] "
                         f"(default: {gl.GOAL_EXTENT:g})")
     p.add_argument("--goal-time", type=float, default=None,
-                   help="seconds per goal (default: one training episode; --steps instead: the steps of all a world's "
-                        "goals)")
+                   help=f"seconds per goal (default: {gl.CLOSED_LOOP_EPISODES} training episodes, one with "
+                        "--open-loop; --steps instead: the steps of all a world's goals)")
     p.add_argument("--switch", choices=("time", "reach"), default="time",
                    help="next goal after --goal-time, or as soon as the current one is reached (default: time)")
     p.add_argument("--open-loop", action="store_true", help="keep z_des from the step a goal becomes active")
@@ -268,7 +275,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_goal)
 
     p = ev_sub.add_parser("compare", help="speed, coverage and goal metrics of several checkpoints side by side")
-    p.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint files")
+    p.add_argument("--checkpoints", nargs="+", required=True,
+                   help=f"checkpoint files ({SHIPPED}: the policy csd ships)")
     p.add_argument("--labels", nargs="+", default=None, help="one label per checkpoint (default: run folder names)")
     p.add_argument("--trajectories", type=int, default=None, help=f"speed episodes per run {trajectories}")
     p.add_argument("--xy", action="store_true",

@@ -14,7 +14,8 @@ from tqdm import tqdm
 from csd import metrics
 from csd.config import TrainConfig, command_line, load
 from train.evaluation.coverage import DIRECTIONS, MAGNITUDES, evaluate_coverage
-from train.evaluation.goal import RING, RING_DISTANCE, GoalTracking, evaluate_goal, ring_goals
+from train.checkpoint import read_checkpoint, run_config
+from train.evaluation.goal import RING, RING_DISTANCE, GoalTracking, evaluate_goal, goal_steps, ring_goals
 from train.evaluation.loading import open_run
 from train.evaluation.rollouts import write_json
 from train.evaluation.speed import TRAJECTORIES, evaluate_speed
@@ -51,7 +52,8 @@ class Comparison:
     Attributes:
         device: cuda:N, cpu or auto.
         num_envs: parallel worlds; ``None``: as many as the largest evaluation needs, up to the run's.
-        steps: policy steps per rollout; ``None``: the run's episode.
+        steps: policy steps per rollout and per ring goal; ``None``: the run's episode, and for the goals
+            :func:`train.evaluation.goal.goal_steps`' closed-loop default.
         trajectories: speed episodes per run.
         xy: also ``compare_xy.png``, the coverage XY paths of every run on one fixed ±``xy_extent`` scale, as the
             paper's XY comparison.
@@ -82,14 +84,18 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Co
     ring = ring_goals(RING, RING_DISTANCE, False)[:, None]
     table, histograms, paths = {}, {}, {}
     for label, checkpoint in zip(labels, checkpoints):
-        run = open_run(checkpoint, device, num_envs, max(trajectories, DIRECTIONS * MAGNITUDES, len(ring)), steps)
-        speed = evaluate_speed(run, out / label, trajectories, steps)
-        coverage = evaluate_coverage(run, out / label, steps=steps)
+        loaded = read_checkpoint(checkpoint)
+        rollout = steps or run_config(loaded, checkpoint).env.episode_length
+        goal_rollout = steps or goal_steps(rollout, open_loop=False)
+        run = open_run(checkpoint, device, num_envs, max(trajectories, DIRECTIONS * MAGNITUDES, len(ring)),
+                       max(rollout, goal_rollout), loaded)
+        speed = evaluate_speed(run, out / label, trajectories, rollout)
+        coverage = evaluate_coverage(run, out / label, steps=rollout)
         paths[label] = {"xy": coverage["xy"], "valid": coverage["valid"], "skills": coverage["skills"],
                         "radius": run.radius, "discrete": run.prior.discrete}
         goal = {"success_rate": None, "final_error_mean": None, "overshoots_mean": None}
         if run.latent_space:
-            goal = evaluate_goal(run, out / label, ring, GoalTracking(goal_time=steps * run.dt if steps else None))["summary"]
+            goal = evaluate_goal(run, out / label, ring, GoalTracking(goal_time=goal_rollout * run.dt))["summary"]
         del run
         histograms[label] = speed["histogram"]
         table[label] = {

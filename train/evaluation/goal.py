@@ -25,6 +25,10 @@ GOAL_EXTENT = 3.0
 """[m] random goals lie within this distance of the spawn by default."""
 GOAL_MIN_DISTANCE = 0.5
 """Random goals lie at least this far from the spawn [m] (twice the reach radius: a goal is never reached at t = 0)."""
+CLOSED_LOOP_EPISODES = 3
+"""Training episodes each goal gets closed loop by default. A skill is trained to cover its z in one episode, and
+z_des is re-aimed at the rest of the way every step, so the distance left decays like exp(−t / t_ep): one episode
+leaves 37 % of it, three 5 % (15 cm of a 3 m goal). Open loop, z_des is spent in one episode."""
 PLOT_WORLDS = 4
 """Worlds whose position and velocity profiles ``goal_profiles.png`` shows."""
 
@@ -55,12 +59,20 @@ class GoalSets:
     seed: int = 0
 
 
+def goal_steps(episode_length: int, open_loop: bool, goal_time: float | None = None, dt: float = 0.0) -> int:
+    """Policy steps (of ``dt`` [s]) given to each goal: ``goal_time`` [s], else :data:`CLOSED_LOOP_EPISODES`
+    training episodes of ``episode_length`` steps closed loop and one open loop."""
+    if goal_time:
+        return max(1, round(goal_time / dt))
+    return episode_length * (1 if open_loop else CLOSED_LOOP_EPISODES)
+
+
 @dataclass(frozen=True)
 class GoalTracking:
     """How goals are tracked and judged (the flags of ``csd eval goal`` of the same names).
 
     Attributes:
-        goal_time: [s] given to every goal; ``None``: one training episode, the time a skill is trained to take.
+        goal_time: [s] given to every goal; ``None``: :func:`goal_steps`' default.
         switch: ``"time"``: the next goal after ``goal_time``; ``"reach"``: as soon as the current one is reached.
         open_loop: keep z_des from the step a goal becomes active.
         reach_radius: [m] the reach tolerance.
@@ -220,7 +232,7 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTr
     reach_radius, heading_tolerance = tracking.reach_radius, tracking.heading_tolerance
     require_latent_space(run.config, run.path)
     W, K, c = goals.shape
-    steps_per_goal = max(1, round(goal_time / run.dt)) if goal_time else int(run.config.env.episode_length)
+    steps_per_goal = goal_steps(int(run.config.env.episode_length), open_loop, goal_time, run.dt)
     steps = steps_per_goal * K
     if int(run.env.max_episode_length) < steps:
         raise ValueError(f"the env's episodes ({run.env.max_episode_length} steps) are shorter than the {steps} steps "

@@ -17,7 +17,8 @@ from tensordict import TensorDict
 from csd.config import EnvConfig, SceneConfig, TrainConfig, with_robot_defaults
 from csd.config.play import Mode, PlayConfig
 from csd.goal import GoalController
-from train.checkpoint import read_checkpoint, require_robot
+from csd.policies import SHIPPED, checkpoint_file
+from train.checkpoint import read_checkpoint, require_robot, run_config
 from train.evaluation.loading import LoadedRun, load_run, require_latent_space, untrained_run
 
 
@@ -54,10 +55,10 @@ PLOTS = {"base speed [m/s]": "speed", "r_int": "intrinsic_reward", "distance to 
 
 
 def open_policy(cfg: PlayConfig) -> LoadedRun:
-    """The run ``cfg`` plays (``--checkpoint``, else an untrained Ours 2-D policy, said on stderr) with
-    ``cfg.num_envs`` worlds."""
+    """The run ``cfg`` plays (``--checkpoint``: a file or the shipped policy; empty: an untrained Ours 2-D policy,
+    said on stderr) with ``cfg.num_envs`` worlds."""
     length = cfg.episode_length or None
-    path = Path(cfg.checkpoint) if cfg.checkpoint else None
+    path = checkpoint_file(cfg.checkpoint) if cfg.checkpoint else None
     if path is None:
         print("csd play: no --checkpoint given: playing an untrained policy", file=sys.stderr)
         scene = SceneConfig(robot=cfg.robot) if cfg.robot else SceneConfig()
@@ -65,6 +66,9 @@ def open_policy(cfg: PlayConfig) -> LoadedRun:
         run = untrained_run(trained, cfg.device, cfg.num_envs, length)
     else:
         loaded = read_checkpoint(path)
+        if cfg.checkpoint == SHIPPED and cfg.robot and cfg.robot != (trained := run_config(loaded, path).env.scene.robot):
+            raise ValueError(f"--robot {cfg.robot}: the policy csd ships walks the {trained}; pass "
+                             f"--checkpoint '' for an untrained policy of the {cfg.robot}, or a checkpoint of it")
         require_robot(cfg.robot, loaded, path)
         run = load_run(path, cfg.device, cfg.num_envs, length, loaded=loaded)
     if run.env.scene is None:
