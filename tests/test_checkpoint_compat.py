@@ -68,10 +68,10 @@ def test_old_anymal_checkpoint_keeps_the_drive_and_reward_it_was_trained_with():
 
     path = DATA / "anymal_model_1.pt"
     cfg = run_config(read_checkpoint(path), path)
-    assert (cfg.env.control.actuator, cfg.env.joint_vel_excess_max) == ("ideal", 0.0)
-    # A config written today names both, so it reads back as written, legacy or not.
+    assert (cfg.env.control.actuator, cfg.env.joint_vel_excess_max, cfg.skill.encoder_activation) == ("ideal", 0.0, "relu")
+    # A config written today names all three, so it reads back as written, legacy or not.
     new = TrainConfig()
-    assert (new.env.control.actuator, new.env.joint_vel_excess_max) == ("dc", 1.0)
+    assert (new.env.control.actuator, new.env.joint_vel_excess_max, new.skill.encoder_activation) == ("dc", 1.0, "lrelu")
     assert from_dict(TrainConfig, to_dict(new), legacy=True) == new
 
 

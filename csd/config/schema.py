@@ -233,10 +233,12 @@ class SkillConfig:
                 "base linear velocity only"
     )
     encoder_hidden: tuple[int, ...] = opt((256, 128, 64), "encoder MLP hidden sizes")
+    # Departs from the paper's ReLU: while the motion carries nothing of z, Ours' loss is least at Δφ = 0, which a
+    # ReLU φ reaches in the first updates by switching every unit off, and it never learns again (docs/RESULTS.md).
     encoder_activation: Literal["relu", "lrelu"] = opt(
-        "relu", "the encoder's hidden activation: the paper's ReLU, or leaky ReLU (slope 0.01), whose units never "
-                "stop passing a gradient: a ReLU φ that turns constant on every state it sees never learns again "
-                "(Skill/encoder_live_units)"
+        "lrelu", "the encoder's hidden activation: leaky ReLU (slope 0.01), whose units never stop passing a "
+                 "gradient, or the paper's ReLU, under which φ of Ours turns constant in the first updates and "
+                 "never learns again (Skill/encoder_live_units)"
     )
 
     def __post_init__(self) -> None:

@@ -11,16 +11,17 @@ from pathlib import Path
 from typing import Any, get_origin
 
 from csd.checks import existing_file
-from csd.config.schema import ControlConfig, EnvConfig, PPOConfig, leaves
+from csd.config.schema import ControlConfig, EnvConfig, PPOConfig, SkillConfig, leaves
 
 RETIRED: dict[type, tuple[str, ...]] = {PPOConfig: ("cuda_graphs", "overlap_updates"), ControlConfig: ("effort_limit",)}
 """Fields an earlier csd wrote, which reading a dictionary accepts and drops. ``cuda_graphs`` and
 ``overlap_updates`` were folded into ``fast_update``, which on CUDA does what they turned on;
 ``effort_limit`` (always 80 N·m) is the robot's drive's (``robots/``)."""
 
-LEGACY: dict[type, dict[str, Any]] = {ControlConfig: {"actuator": "ideal"}, EnvConfig: {"joint_vel_excess_max": 0.0}}
+LEGACY: dict[type, dict[str, Any]] = {ControlConfig: {"actuator": "ideal"}, EnvConfig: {"joint_vel_excess_max": 0.0},
+                                      SkillConfig: {"encoder_activation": "relu"}}
 """What a run whose config predates a field ran with, where that differs from today's default: the ideal
-drive, and the uncapped velocity-limit term. Reading a stored run's config (a checkpoint's, a run directory's
+drive, the uncapped velocity-limit term, and ReLU encoders. Reading a stored run's config (a checkpoint's, a run directory's
 ``config.json``) with ``legacy=True`` fills them in, so an old run resumes, evaluates and is described as it
 was trained."""
 
