@@ -480,11 +480,11 @@ def test_curves_of_runs_with_one_folder_name_need_labels(tmp_path, capsys):
 
 
 def test_goal_and_coverage_on_a_constant_phi_say_so(checkpoint, tmp_path, capsys):
-    """A checkpoint whose φ no longer fires (a ReLU layer dead on every state) tracks no goal, z being 0 throughout,
-    and its skills move φ nowhere: both evaluations say so."""
+    """A checkpoint whose φ no longer reads the state (its first layer's weights 0, as a ReLU layer dead on every
+    state leaves it) tracks no goal, z being 0 throughout, and its skills move φ nowhere: both evaluations say so."""
     dead = tmp_path / "dead.pt"
     loaded = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    loaded["encoder_state_dict"]["mlp.0.bias"].fill_(-1e6)
+    loaded["encoder_state_dict"]["mlp.0.weight"].zero_()
     torch.save(loaded, dead)
     for path, constant in ((checkpoint, False), (dead, True)):
         out = tmp_path / path.stem

@@ -37,9 +37,13 @@ ROLLOUT_LOGS = {"weighted_intrinsic_reward", "extrinsic_reward", "encoder_live_u
 
 
 def _cfg(method: str, schedule: str, desired_kl: float, fast: bool, tf32: bool = False, **objective) -> C.TrainConfig:
+    # LSD's r_int = Δφᵀz carries φ's rounding, times ‖z‖, into the next rollout's rewards. A ReLU φ's units that are
+    # off give exact zeros on both paths; leaky ones give rounding that differs between the two, which the
+    # adaptive schedule at a KL of 1e-7 amplifies. So LSD compares at ReLU, the others at the default leaky ReLU.
+    activation = "relu" if method == "lsd" else C.SkillConfig().encoder_activation
     return C.TrainConfig(
         seed=0,
-        skill=C.SkillConfig(encoder_hidden=(32, 16)),
+        skill=C.SkillConfig(encoder_hidden=(32, 16), encoder_activation=activation),
         objective=C.ObjectiveConfig(method=method, encoder_epochs=3, encoder_mini_batches=3, **objective),
         ppo=C.PPOConfig(actor_hidden=(32, 16), critic_hidden=(32, 16), num_steps_per_env=STEPS, num_learning_epochs=4,
                         num_mini_batches=3, schedule=schedule, desired_kl=desired_kl, fast_update=fast,

@@ -431,9 +431,9 @@ def test_the_skill_error_ratio_of_a_constant_phi_is_1_whatever_skills_the_transi
     gen = torch.Generator().manual_seed(2)
     cfg = ObjectiveConfig(method="ours")
     objective = make_objective(cfg, N)
-    encoder = objective.build_encoder(6, 2, _skill(), None)
+    encoder = objective.build_encoder(6, 2, _skill(encoder_activation="relu"), None)
     with torch.no_grad():
-        encoder.mlp[0].bias.fill_(-1e6)
+        encoder.mlp[0].bias.fill_(-1e6)  # a dead ReLU layer: φ constant, and no gradient to move it
     update = EncoderUpdate(objective, cfg, encoder, LagrangeMultiplier(cfg.lambda_init, cfg.lambda_lr), 6, "cpu")
     z = _disc(256, 20.0, gen)  # the survivors of a disc of radius 50
     logs = update.run(torch.randn(256, 6, generator=gen), torch.randn(256, 6, generator=gen), z)
