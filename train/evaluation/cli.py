@@ -207,11 +207,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     ev_sub = ev.add_subparsers(dest="eval_command", required=True)
     trajectories = f"(default: {sp.TRAJECTORIES['cuda']}; {sp.TRAJECTORIES['cpu']} on the CPU)"
 
+    def checkpoint_flag(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--checkpoint", default=SHIPPED,
+                       help=f"checkpoint file (model_<k>.pt of a run, or an exported inference.pt); {SHIPPED}: the "
+                            f"policy csd ships, its results in {SHIPPED_EVAL}/ unless --out (default: {SHIPPED})")
+
     def common(p: argparse.ArgumentParser, checkpoint: bool = True, out: str = "<run>/eval") -> None:
         if checkpoint:
-            p.add_argument("--checkpoint", default=SHIPPED,
-                           help=f"checkpoint file (model_<k>.pt of a run, or an exported inference.pt); {SHIPPED}: the "
-                                f"policy csd ships, its results in {SHIPPED_EVAL}/ unless --out (default: {SHIPPED})")
+            checkpoint_flag(p)
         p.add_argument("--device", default="auto", help="cuda:N, cpu, or auto (default: auto)")
         robot(p)
         p.add_argument("--out", default=None, help=f"output folder (default: {out})")
@@ -294,7 +297,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_curves)
 
     p = ev_sub.add_parser("export", help="policy, encoder and goal controller to ONNX and TorchScript")
-    p.add_argument("--checkpoint", required=True, help="checkpoint file")
+    checkpoint_flag(p)
     p.add_argument("--device", default="cpu", help="device to load on (exports are CPU; default: cpu)")
     robot(p)
     p.add_argument("--out", default=None, help="output folder (default: <run>/export)")
