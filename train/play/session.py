@@ -7,7 +7,6 @@ import dataclasses
 import math
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -60,7 +59,7 @@ def open_policy(cfg: PlayConfig) -> LoadedRun:
     length = cfg.episode_length or None
     path = checkpoint_file(cfg.checkpoint) if cfg.checkpoint else None
     if path is None:
-        print("csd play: no --checkpoint given: playing an untrained policy", file=sys.stderr)
+        print("csd play: --checkpoint '': playing an untrained policy", file=sys.stderr)
         scene = SceneConfig(robot=cfg.robot) if cfg.robot else SceneConfig()
         trained = with_robot_defaults(TrainConfig(env=EnvConfig(scene=scene)), given=())
         run = untrained_run(trained, cfg.device, cfg.num_envs, length)
