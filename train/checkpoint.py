@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from csd.checks import existing_file
-from csd.config import TrainConfig, from_dict
+from csd.config import LEGACY, SkillConfig, TrainConfig, from_dict
 from csd.env.pointmass import PointMassEnv
 from csd.env.registry import DEFAULT_KIND
 from robots import get_robot
@@ -21,7 +21,8 @@ from robots import get_robot
 TRAINING_KEYS = ("critic_state_dict", "optimizer_state_dict", "encoder_optimizer_state_dict",
                  "lagrange_optimizer_state_dict")
 """What a checkpoint needs beyond what ``csd eval`` reads to resume training."""
-SIGNATURE_DEFAULTS = {"prior": "paper", "encoder_input": "full", "lipschitz": "dual", "encoder_activation": "relu"}
+SIGNATURE_DEFAULTS = {"prior": "paper", "encoder_input": "full", "lipschitz": "dual",
+                      "encoder_activation": LEGACY[SkillConfig]["encoder_activation"]}
 """What a checkpoint whose signature predates these fields was trained with."""
 _DERIVED = ("num_envs", "episode_length", "skill_dim")
 """Point-mass settings that a checkpoint before ``env`` records stored, though the run's config gives them."""
