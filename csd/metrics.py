@@ -8,6 +8,8 @@ rad, times s. A masked-out sample never enters a metric.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 REACH_RADIUS = 0.25
@@ -43,19 +45,32 @@ def episode_mean_speed(velocity: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return (speed * mask).sum(axis=1) / count
 
 
-def speed_histogram(speeds: np.ndarray, low: float = 0.0, high: float = 3.0, bins: int = 15) -> dict[str, list[float]]:
-    """Equal bins over [low, high] (the paper's Fig. 2: 0–3 m/s); speeds outside fall in the edge bins.
+def speed_histograms(speeds: dict[str, np.ndarray], low: float = 0.0, high: float = 3.0,
+                     bins: int = 15) -> dict[str, dict[str, list[float]]]:
+    """One histogram per key over shared equal bins: [low, high] (the paper's Fig. 2: 0–3 m/s), grown by whole
+    bins past ``high`` until the fastest speed of any key fits, so that a fast policy's speeds are not piled into
+    the last bin; speeds below ``low`` fall in the first.
 
-    Returns ``{"edges": (bins + 1,), "counts": (bins,), "density": (bins,)}`` as lists, where density
-    is the fraction of all speeds per bin divided by the bin width [s/m] (it integrates to 1).
+    Returns ``{key: {"edges": (n + 1,), "counts": (n,), "density": (n,)}}`` as lists, n ≥ ``bins``, where density
+    is the fraction of the key's speeds per bin divided by the bin width [s/m] (it integrates to 1).
     """
     if bins <= 0 or not high > low:
         raise ValueError(f"speed histogram needs bins > 0 and high > low, got bins={bins}, [{low}, {high}]")
-    speeds = np.clip(np.asarray(speeds, dtype=np.float64), low, high)
-    counts, edges = np.histogram(speeds, bins=bins, range=(low, high))
+    speeds = {k: np.asarray(v, dtype=np.float64) for k, v in speeds.items()}
     width = (high - low) / bins
-    density = counts / max(len(speeds), 1) / width
-    return {"edges": edges.tolist(), "counts": counts.tolist(), "density": density.tolist()}
+    fastest = max((float(v.max(initial=high)) for v in speeds.values()), default=high)
+    bins += max(0, math.ceil((fastest - high) / width - 1e-9))
+    out = {}
+    for key, v in speeds.items():
+        counts, edges = np.histogram(np.maximum(v, low), bins=bins, range=(low, low + bins * width))
+        out[key] = {"edges": edges.tolist(), "counts": counts.tolist(),
+                    "density": (counts / max(len(v), 1) / width).tolist()}
+    return out
+
+
+def speed_histogram(speeds: np.ndarray, low: float = 0.0, high: float = 3.0, bins: int = 15) -> dict[str, list[float]]:
+    """:func:`speed_histograms` of one set of speeds."""
+    return speed_histograms({"": speeds}, low, high, bins)[""]
 
 
 def speed_summary(speeds: np.ndarray, slow: float = SLOW_SPEED) -> dict[str, float]:

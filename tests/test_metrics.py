@@ -22,12 +22,25 @@ def test_episode_mean_speed_refuses_empty_rows():
         metrics.episode_mean_speed(np.ones((2, 3, 3)), np.array([[True, True, True], [False, False, False]]))
 
 
-def test_speed_histogram_bins_clips_and_integrates_to_one():
-    speeds = np.array([0.05, 0.1, 0.25, 1.1, 2.95, 3.5, -0.2])  # 3.5 → last bin, −0.2 → first bin
+def test_speed_histogram_bins_and_integrates_to_one():
+    speeds = np.array([0.05, 0.1, 0.25, 1.1, 2.95, 3.0, -0.2])  # −0.2 → first bin, 3.0 → last (closed) bin
     h = metrics.speed_histogram(speeds, 0.0, 3.0, bins=6)
     assert h["counts"] == [4, 0, 1, 0, 0, 2]
     np.testing.assert_allclose(h["edges"], np.linspace(0, 3, 7))
     assert np.sum(np.array(h["density"]) * 0.5) == pytest.approx(1.0)
+
+
+def test_speed_histograms_grow_by_whole_bins_to_the_fastest_speed_of_any_key():
+    rng = np.random.default_rng(3)
+    slow, fast = rng.uniform(0, 1, 50), np.append(rng.uniform(0, 4.2, 49), 4.2)
+    hs = metrics.speed_histograms({"slow": slow, "fast": fast}, 0.0, 3.0, bins=6)
+    for key, v in (("slow", slow), ("fast", fast)):
+        np.testing.assert_allclose(hs[key]["edges"], np.linspace(0, 4.5, 10))  # 4.2 needs 3 more bins of 0.5
+        counts, _ = np.histogram(v, bins=9, range=(0, 4.5))
+        assert hs[key]["counts"] == counts.tolist()
+        assert np.sum(np.array(hs[key]["density"]) * 0.5) == pytest.approx(1.0)
+    assert len(metrics.speed_histogram(fast, 0.0, 3.0, 6)["counts"]) == 9
+    assert len(metrics.speed_histogram(slow, 0.0, 3.0, 6)["counts"]) == 6
 
 
 def test_speed_summary():

@@ -235,7 +235,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     record(p)
     p.add_argument("--trajectories", type=int, default=None, help=f"episodes {trajectories}")
     p.add_argument("--bins", type=int, default=sp.BINS,
-                   help=f"equal bins over 0–{sp.MAX_SPEED:g} m/s (default: {sp.BINS})")
+                   help=f"equal bins over 0–{sp.MAX_SPEED:g} m/s, more of the same width up to the fastest speed "
+                        f"(default: {sp.BINS})")
     p.add_argument("--seed", type=int, default=0, help="seed of the skill draws (default: 0)")
     p.set_defaults(func=_speed)
 

@@ -18,7 +18,7 @@ from train.checkpoint import read_checkpoint, run_config
 from train.evaluation.goal import RING, RING_DISTANCE, GoalTracking, evaluate_goal, goal_steps, ring_goals
 from train.evaluation.loading import open_run
 from train.evaluation.rollouts import write_json
-from train.evaluation.speed import TRAJECTORIES, evaluate_speed
+from train.evaluation.speed import BINS, MAX_SPEED, TRAJECTORIES, evaluate_speed
 from train.run_dir import CONFIG, CURVE_TAGS, EVENTS, ITERATION_TAG, TIME_TAGS, revisions
 
 COMPARE_COLUMNS = ("speed_mean", "speed_std", "slow_fraction", "occupied_cells", "distance_mean", "distance_max",
@@ -82,7 +82,7 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Co
     if xy_extent is not None and not xy_extent > 0:
         raise ValueError(f"--xy-extent must be > 0, got {xy_extent}")
     ring = ring_goals(RING, RING_DISTANCE, False)[:, None]
-    table, histograms, paths = {}, {}, {}
+    table, speeds, paths = {}, {}, {}
     for label, checkpoint in zip(labels, checkpoints):
         loaded = read_checkpoint(checkpoint)
         rollout = steps or run_config(loaded, checkpoint).env.episode_length
@@ -97,7 +97,7 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Co
         if run.latent_space:
             goal = evaluate_goal(run, out / label, ring, GoalTracking(goal_time=goal_rollout * run.dt))["summary"]
         del run
-        histograms[label] = speed["histogram"]
+        speeds[label] = speed["speeds"]
         table[label] = {
             "checkpoint": checkpoint, "method": speed["method"], "speed_mean": speed["mean"], "speed_std": speed["std"],
             "slow_fraction": speed["fraction_below"], "occupied_cells": coverage["occupied_cells"],
@@ -113,6 +113,7 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Co
         result["xy_extent"] = xy_extent
         plots.xy_comparison(out / "compare_xy.png", paths, xy_extent)
     write_json(out / "compare.json", result)
+    histograms = metrics.speed_histograms(speeds, 0.0, MAX_SPEED, BINS)  # one range for all: the fastest run's
     plots.comparison(out / "compare.png", histograms, table, ["occupied_cells", "distance_mean", "goal_success_rate"])
     print(format_table(table))
     return result
