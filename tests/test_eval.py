@@ -185,6 +185,7 @@ def test_compare_gives_the_numbers_of_the_single_commands(checkpoint, tmp_path):
     for label in ("a", "b"):
         assert {k: r["table"][label][k] for k in want} == pytest.approx(want, rel=1e-5)
         assert (out / label / "speed.json").is_file() and (out / label / "goal.json").is_file()
+    assert r["speed_histograms"]["a"] == r["speed_histograms"]["b"] == metrics.speed_histogram(speed["speeds"])
     _images_open(out, ["compare.png"])
 
 

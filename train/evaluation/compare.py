@@ -69,8 +69,8 @@ class Comparison:
 
 
 def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Comparison = Comparison()) -> dict:
-    """Speed, coverage and (ring) goal metrics of each checkpoint → ``compare.json``, ``compare.png``, and one
-    folder of per-run results per label. Runs without a latent space (ASE, CASSI, DOMiNiC) have no goal metrics.
+    """Speed, coverage and (ring) goal metrics of each checkpoint → ``compare.json`` (with the speed histograms
+    over one range), ``compare.png``, and one folder of per-run results per label. Runs without a latent space (ASE, CASSI, DOMiNiC) have no goal metrics.
     Each checkpoint is loaded once, into as many worlds as its largest evaluation needs.
     """
     from tools import plots
@@ -105,7 +105,9 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Co
             "goal_success_rate": goal["success_rate"], "goal_final_error": goal["final_error_mean"],
             "goal_overshoots": goal["overshoots_mean"],
         }
-    result = {"columns": list(COMPARE_COLUMNS), "table": table}
+    # one range for all: the fastest run's, so that the densities compare bin by bin
+    histograms = metrics.speed_histograms(speeds, 0.0, MAX_SPEED, BINS)
+    result = {"columns": list(COMPARE_COLUMNS), "table": table, "speed_histograms": histograms}
     if how.xy:
         if xy_extent is None:
             reached = [np.linalg.norm(p["xy"][p["valid"]], axis=-1).max(initial=0.0) for p in paths.values()]
@@ -113,7 +115,6 @@ def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Co
         result["xy_extent"] = xy_extent
         plots.xy_comparison(out / "compare_xy.png", paths, xy_extent)
     write_json(out / "compare.json", result)
-    histograms = metrics.speed_histograms(speeds, 0.0, MAX_SPEED, BINS)  # one range for all: the fastest run's
     plots.comparison(out / "compare.png", histograms, table, ["occupied_cells", "distance_mean", "goal_success_rate"])
     print(format_table(table))
     return result
