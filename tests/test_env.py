@@ -349,6 +349,20 @@ def test_reset_starts_every_episode_again():
     assert not torch.equal(q, first), "each reset draws a new spawn"
 
 
+def test_rewind_spawns_what_a_fresh_env_spawns():
+    fresh = _env(num_envs=2, spawn_xy_range=0.5)
+    constructed = wp.to_torch(fresh.scene.joint_q_2d).clone()
+    first = fresh.reset()["state"].clone()
+    env = _env(num_envs=2, spawn_xy_range=0.5)
+    for _ in range(2):
+        env.reset()
+        env.step(torch.rand(2, 12) - 0.5)
+    assert not torch.equal(env.reset()["state"], first)
+    env.rewind()
+    torch.testing.assert_close(wp.to_torch(env.scene.joint_q_2d), constructed, rtol=0, atol=0)
+    torch.testing.assert_close(env.reset()["state"], first, rtol=0, atol=0)
+
+
 def test_set_skills_holds_the_skills_through_resets():
     """Evaluation's way in: every world takes its row of z at once (in the observations too), and a world that
     resets keeps it."""

@@ -307,6 +307,35 @@ def test_goal_on_anymal_with_recording(tmp_path):
     assert stage.GetEndTimeCode() >= 20
 
 
+@pytest.mark.slow
+def test_each_evaluation_gives_its_numbers_whatever_ran_before_in_the_same_env(tmp_path):
+    """Spawns are drawn by each world's reset count: an evaluation must not inherit the resets of the one before
+    (``csd eval compare`` runs speed, coverage and goals in one env and must give the single commands' numbers)."""
+    from train.evaluation.goal import ring_goals
+    from train.evaluation.speed import evaluate_speed
+    from train.skill_runner import build_run
+
+    cfg = _tiny_config(tmp_path / "run", 2)
+    build_run(cfg, tmp_path / "run").save(tmp_path / "run" / "model_0.pt")
+    run = load_run(tmp_path / "run" / "model_0.pt", "cpu")
+    ring = ring_goals(2, 1.0, False)[:, None]
+    first = [evaluate_speed(run, tmp_path / "s1", trajectories=2, steps=6)["speeds"],
+             evaluate_coverage(run, tmp_path / "c1", directions=2, magnitudes=1, steps=6)["xy"],
+             evaluate_goal_summary(run, tmp_path / "g1", ring)]
+    again = [evaluate_speed(run, tmp_path / "s2", trajectories=2, steps=6)["speeds"],
+             evaluate_coverage(run, tmp_path / "c2", directions=2, magnitudes=1, steps=6)["xy"],
+             evaluate_goal_summary(run, tmp_path / "g2", ring)]
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+
+
+def evaluate_goal_summary(run, out: Path, goals: np.ndarray) -> np.ndarray:
+    from train.evaluation.goal import GoalTracking, evaluate_goal
+
+    r = evaluate_goal(run, out, goals, GoalTracking(goal_time=6 * run.dt))
+    return np.array([g["final_error"] for g in r["goals"]])
+
+
 def _logged_run(run_dir: Path, pieces: list[dict[int, tuple[float, float]]]) -> C.TrainConfig:
     """A run directory with config.json and one TensorBoard event file per piece ({iteration: (mean, max)})."""
     import os

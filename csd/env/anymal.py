@@ -239,6 +239,12 @@ class AnymalEnv(SkillEnv):
             self._pack_observations()
         return self.get_observations()
 
+    def rewind(self) -> None:
+        """Zero the reset counters, which pick the spawn draws, and reset every world, as the constructor does."""
+        with self.warp_stream():
+            self.d.reset_count.zero_()
+        self.reset()
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         """Everything the next step reads, so that a resumed run continues its episodes exactly: the
         scene's physics state, the episode buffers (counters, previous actions, air times, the reset

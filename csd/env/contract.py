@@ -117,6 +117,11 @@ class SkillEnv(VecEnv):
         self.set_skill_hook(SkillWriter(z))
         return self.get_observations()
 
+    def rewind(self) -> None:
+        """Reset every world as the constructor did, so that the resets after draw the spawns a fresh env of the
+        same config and seed draws: an evaluation then gives its numbers whatever ran in this env before it.
+        An env whose resets draw nothing has nothing to rewind."""
+
     def planar_velocity(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
         """(N, 2) [m/s] the base's planar velocity over the step from ``state`` to ``next_state`` (N, S): the
         :attr:`base_velocity` columns of ``next_state``, or the position's x, y difference over :attr:`dt`."""

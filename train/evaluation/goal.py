@@ -240,6 +240,7 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTr
     heading = c == 3
     controller = GoalController(run.encoder, run.position_columns, run.quat_columns if heading else None, run.radius,
                                 run.prior.distribution == "sphere")
+    run.env.rewind()
     r, index = _track(run, goals, controller, steps_per_goal, switch, open_loop, reach_radius, recorder)
     xy = base_xy(run, r.states)
     velocity = base_velocity(run, r)
