@@ -358,9 +358,11 @@ def test_rewind_spawns_what_a_fresh_env_spawns():
         env.reset()
         env.step(torch.rand(2, 12) - 0.5)
     assert not torch.equal(env.reset()["state"], first)
-    env.rewind()
+    env.rewind(0)
     torch.testing.assert_close(wp.to_torch(env.scene.joint_q_2d), constructed, rtol=0, atol=0)
     torch.testing.assert_close(env.reset()["state"], first, rtol=0, atol=0)
+    env.rewind(1)
+    torch.testing.assert_close(env.get_observations()["state"], first, rtol=0, atol=0)
 
 
 def test_set_skills_holds_the_skills_through_resets():

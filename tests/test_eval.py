@@ -327,6 +327,10 @@ def test_each_evaluation_gives_its_numbers_whatever_ran_before_in_the_same_env(t
              evaluate_goal_summary(run, tmp_path / "g2", ring)]
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a, b)
+    # two batches of 2 worlds: the second batch's spawns must not depend on the first's time-outs
+    longer = load_run(tmp_path / "run" / "model_0.pt", "cpu", episode_length=3 * EPISODE)
+    xy = [evaluate_coverage(r, tmp_path / "c3", directions=2, magnitudes=2, steps=EPISODE)["xy"] for r in (run, longer)]
+    np.testing.assert_array_equal(*xy)
 
 
 def evaluate_goal_summary(run, out: Path, goals: np.ndarray) -> np.ndarray:

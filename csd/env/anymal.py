@@ -239,10 +239,10 @@ class AnymalEnv(SkillEnv):
             self._pack_observations()
         return self.get_observations()
 
-    def rewind(self) -> None:
-        """Zero the reset counters, which pick the spawn draws, and reset every world, as the constructor does."""
+    def rewind(self, draw: int) -> None:
+        """Set every reset counter, which picks the spawn draw, to ``draw`` and reset every world."""
         with self.warp_stream():
-            self.d.reset_count.zero_()
+            self.d.reset_count.fill_(draw)
         self.reset()
 
     def state_dict(self) -> dict[str, torch.Tensor]:

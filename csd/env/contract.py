@@ -117,10 +117,12 @@ class SkillEnv(VecEnv):
         self.set_skill_hook(SkillWriter(z))
         return self.get_observations()
 
-    def rewind(self) -> None:
-        """Reset every world as the constructor did, so that the resets after draw the spawns a fresh env of the
-        same config and seed draws: an evaluation then gives its numbers whatever ran in this env before it.
-        An env whose resets draw nothing has nothing to rewind."""
+    def rewind(self, draw: int) -> None:
+        """Reset every world from its spawn draw number ``draw`` (the constructor's reset is draw 0, each reset
+        after it the next), so that an episode's spawns depend on (seed, world, draw) alone, not on the resets
+        that ran in this env before: an evaluation then gives the same numbers alone or after another, at any
+        episode length. An env whose resets draw nothing just resets."""
+        self.reset()
 
     def planar_velocity(self, state: torch.Tensor, next_state: torch.Tensor) -> torch.Tensor:
         """(N, 2) [m/s] the base's planar velocity over the step from ``state`` to ``next_state`` (N, S): the

@@ -56,7 +56,6 @@ def evaluate_coverage(run: LoadedRun, out: Path, directions: int = DIRECTIONS, m
 
     steps = steps or int(run.env.max_episode_length)
     skills = pattern_skills(run.prior, directions, magnitudes)
-    run.env.rewind()
     r = rollout_skills(run, skills, steps, recorder, "coverage")
     xy = base_xy(run, r.states)
     distance = metrics.displacement(xy, r.valid)

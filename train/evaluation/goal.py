@@ -213,7 +213,7 @@ def _track(run: LoadedRun, goals: np.ndarray, controller: GoalController, steps_
             if isinstance(recorder, VideoRecorder) and start == 0:
                 rows = torch.arange(N, device=g.device)
                 recorder.goals = lambda g=g, log=index_log: g[rows, log[-1] if log else 0].cpu().numpy()
-            parts.append(rollout(run, steps, fn, recorder if start == 0 else None, bar).select(len(chunk)))
+            parts.append(rollout(run, steps, fn, recorder if start == 0 else None, bar, start // N).select(len(chunk)))
             log = torch.stack(index_log, 1).cpu().numpy()[: len(chunk)]
             indices.append(np.concatenate((log, log[:, -1:]), axis=1))  # s_T keeps the last step's goal
     return Rollout.concat(parts), np.concatenate(indices)
@@ -240,7 +240,6 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTr
     heading = c == 3
     controller = GoalController(run.encoder, run.position_columns, run.quat_columns if heading else None, run.radius,
                                 run.prior.distribution == "sphere")
-    run.env.rewind()
     r, index = _track(run, goals, controller, steps_per_goal, switch, open_loop, reach_radius, recorder)
     xy = base_xy(run, r.states)
     velocity = base_velocity(run, r)

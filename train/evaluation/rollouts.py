@@ -151,12 +151,12 @@ def progress(desc: str, batches: int, steps: int, worlds: int) -> tqdm:
 
 
 def rollout(run: LoadedRun, steps: int, skill_fn: SkillFn, recorder: Recorder | None = None,
-            bar: tqdm | None = None) -> Rollout:
-    """One episode of ``steps`` policy steps in every world from a fresh reset; ``skill_fn`` sets the skills;
-    ``bar`` advances by one per step."""
+            bar: tqdm | None = None, batch: int = 0) -> Rollout:
+    """One episode of ``steps`` policy steps in every world from a fresh reset, with the spawns of the ``batch``-th
+    episode of a fresh env whatever ran before; ``skill_fn`` sets the skills; ``bar`` advances by one per step."""
     env, N = run.env, run.env.num_envs
     with torch.inference_mode():
-        env.reset()
+        env.rewind(1 + batch)
         obs = env.get_observations()
         states, skills, valid = [obs["state"].clone()], [], [torch.ones(N, dtype=torch.bool, device=run.device)]
         alive = torch.ones(N, dtype=torch.bool, device=run.device)
@@ -204,7 +204,7 @@ def rollout_skills(run: LoadedRun, skills: torch.Tensor, steps: int, recorder: R
             chunk = skills[start:start + N]
             z = padded(chunk, N).to(run.device)
             parts.append(rollout(run, steps, lambda t, state, z=z: z if t == 0 else None,
-                                 recorder if start == 0 else None, bar).select(chunk.shape[0]))
+                                 recorder if start == 0 else None, bar, start // N).select(chunk.shape[0]))
     return Rollout.concat(parts)
 
 

@@ -30,7 +30,6 @@ def evaluate_speed(run: LoadedRun, out: Path, trajectories: int = TRAJECTORIES["
     steps = steps or int(run.env.max_episode_length)
     generator = torch.Generator().manual_seed(seed)
     skills = run.prior.sample(trajectories, generator, "cpu")
-    run.env.rewind()
     r = rollout_skills(run, skills, steps, recorder, "speed")
     mask = r.valid.copy()
     mask[:, 0] = False  # s_0 is the spawn at rest for every skill; s_1 is valid in every world
