@@ -70,8 +70,9 @@ class Comparison:
 
 def compare(checkpoints: list[str], labels: list[str] | None, out: Path, how: Comparison = Comparison()) -> dict:
     """Speed, coverage and (ring) goal metrics of each checkpoint → ``compare.json`` (with the speed histograms
-    over one range), ``compare.png``, and one folder of per-run results per label. Runs without a latent space (ASE, CASSI, DOMiNiC) have no goal metrics.
-    Each checkpoint is loaded once, into as many worlds as its largest evaluation needs.
+    over one range), ``compare.png``, and one folder of per-run results per label. Runs without a latent space
+    (ASE, CASSI, DOMiNiC) have no goal metrics. Each checkpoint is loaded once, into as many worlds as its largest
+    evaluation needs.
     """
     from tools import plots
 
