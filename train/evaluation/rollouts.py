@@ -153,8 +153,8 @@ def progress(desc: str, batches: int, steps: int, worlds: int) -> tqdm:
 def rollout(run: LoadedRun, steps: int, skill_fn: SkillFn, recorder: Recorder | None = None,
             bar: tqdm | None = None, batch: int = 0) -> Rollout:
     """One episode of ``steps`` policy steps in every world from a fresh reset, spawned from draw 1 + ``batch``
-    (:meth:`SkillEnv.rewind`) whatever ran in the env before; ``skill_fn`` sets the skills; ``bar`` advances by one
-    per step."""
+    (:meth:`csd.env.contract.SkillEnv.rewind`) whatever ran in the env before; ``skill_fn`` sets the skills; ``bar``
+    advances by one per step."""
     env, N = run.env, run.env.num_envs
     with torch.inference_mode():
         env.rewind(1 + batch)
