@@ -321,10 +321,10 @@ def test_each_evaluation_gives_its_numbers_whatever_ran_before_in_the_same_env(t
     ring = ring_goals(2, 1.0, False)[:, None]
     first = [evaluate_speed(run, tmp_path / "s1", trajectories=2, steps=6)["speeds"],
              evaluate_coverage(run, tmp_path / "c1", directions=2, magnitudes=1, steps=6)["xy"],
-             evaluate_goal_summary(run, tmp_path / "g1", ring)]
+             _goal_final_errors(run, tmp_path / "g1", ring)]
     again = [evaluate_speed(run, tmp_path / "s2", trajectories=2, steps=6)["speeds"],
              evaluate_coverage(run, tmp_path / "c2", directions=2, magnitudes=1, steps=6)["xy"],
-             evaluate_goal_summary(run, tmp_path / "g2", ring)]
+             _goal_final_errors(run, tmp_path / "g2", ring)]
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a, b)
     # two batches of 2 worlds: the second batch's spawns must not depend on the first's time-outs
@@ -333,7 +333,7 @@ def test_each_evaluation_gives_its_numbers_whatever_ran_before_in_the_same_env(t
     np.testing.assert_array_equal(*xy)
 
 
-def evaluate_goal_summary(run, out: Path, goals: np.ndarray) -> np.ndarray:
+def _goal_final_errors(run, out: Path, goals: np.ndarray) -> np.ndarray:
     from train.evaluation.goal import GoalTracking, evaluate_goal
 
     r = evaluate_goal(run, out, goals, GoalTracking(goal_time=6 * run.dt))

@@ -306,8 +306,7 @@ class AnymalEnv(SkillEnv):
         # reset after it must not count as a reset: the counters pick the spawn draws, and a seed has to
         # spawn the same worlds on the CPU, which does not warm up.
         self.simulate()
-        self.d.reset_count.zero_()
-        self.reset()
+        self.rewind(0)
         self._graph = self.capture_graph(self.simulate)
 
     def capture_graph(self, fn: Callable[[], None]) -> wp.Graph:
