@@ -481,7 +481,7 @@ def test_a_recording_is_written_and_reads_back(tmp_path, capsys):
     pytest.importorskip("viser")
     from train.checkpoint import read_checkpoint, run_config
 
-    path = tmp_path / "skills.viser"
+    path = tmp_path / "new" / "skills.viser"  # a folder that does not exist yet
     argv = ["play", "--checkpoint", CHECKPOINT, "--port", "0", "--mode", "goal", "--record", str(path), "--steps", "3"]
     assert main([*argv, *WORLDS]) == 0
     assert f"wrote {path} (3 steps)" in capsys.readouterr().out

@@ -42,7 +42,7 @@ def _decode(path: Path) -> tuple[np.ndarray, dict]:
 
 
 def test_a_video_has_one_frame_per_policy_step_of_the_asked_size(tmp_path, capsys):
-    path = tmp_path / "skills.mp4"
+    path = tmp_path / "new" / "skills.mp4"  # a folder that does not exist yet
     argv = ["play", "--checkpoint", CHECKPOINT, "--video", str(path), "--steps", "20", "--width", str(WIDTH),
             "--height", str(HEIGHT), *WORLDS]
     assert main(argv) == 0

@@ -103,13 +103,14 @@ def draw_caption(frame: np.ndarray, lines: list[str]) -> np.ndarray:
 class VideoWriter:
     """Frames (H, W, 3) uint8 of ``width`` × ``height`` px at ``fps`` into ``path``, by ffmpeg as they come:
     H.264 (yuv420p, which every player plays) in an mp4, or a GIF with a palette of its own (:data:`GIF_FILTER`),
-    looping. The frames go to a hidden file beside ``path`` that replaces it when closed, so a file of that name
+    looping. The folder of ``path`` is created if missing. The frames go to a hidden file beside ``path`` that replaces it when closed, so a file of that name
     stays whole until then."""
 
     def __init__(self, path: str | Path, width: int, height: int, fps: float) -> None:
         import imageio_ffmpeg
 
         self.path, self.frames = Path(path), 0
+        self.path.parent.mkdir(parents=True, exist_ok=True)  # ffmpeg does not, and says so only when closed
         self._partial = self.path.with_name(f".{self.path.stem}.partial{self.path.suffix}")
         if self.path.suffix.lower() == ".gif":
             options = {"codec": "gif", "pix_fmt_out": "pal8", "quality": None,
