@@ -103,8 +103,8 @@ def draw_caption(frame: np.ndarray, lines: list[str]) -> np.ndarray:
 class VideoWriter:
     """Frames (H, W, 3) uint8 of ``width`` × ``height`` px at ``fps`` into ``path``, by ffmpeg as they come:
     H.264 (yuv420p, which every player plays) in an mp4, or a GIF with a palette of its own (:data:`GIF_FILTER`),
-    looping. The folder of ``path`` is created if missing. The frames go to a hidden file beside ``path`` that replaces it when closed, so a file of that name
-    stays whole until then."""
+    looping. The folder of ``path`` is created if missing. The frames go to a hidden file beside ``path`` that
+    replaces it when closed, so a file of that name stays whole until then."""
 
     def __init__(self, path: str | Path, width: int, height: int, fps: float) -> None:
         import imageio_ffmpeg
