@@ -286,10 +286,40 @@ def test_record_errors_name_the_flag(checkpoint, tmp_path, capsys, monkeypatch):
 # ANYmal smoke test
 
 
+def _arrow_direction(outline: np.ndarray) -> float:
+    """The direction [rad] of an arrow from its outline, which starts at the tip and is symmetric about the
+    shaft, so its vertices' mean lies on the shaft."""
+    tip = outline[0]
+    dx, dy = tip - np.unique(outline, axis=0).mean(axis=0)
+    return float(np.arctan2(dy, dx))
+
+
+def _keep_figures(monkeypatch) -> dict[str, list[dict]]:
+    """What every figure ``tools.plots`` saves from now on draws: per file name, per axis, its lines' y data
+    and its arrows' directions [rad]."""
+    from matplotlib.patches import FancyArrow
+
+    from tools import plots
+
+    figures, save = {}, plots._save
+
+    def keep(fig, path):
+        figures[Path(path).name] = [
+            {"lines": [np.asarray(line.get_ydata(), dtype=float) for line in ax.get_lines()],
+             "arrows": [(p.get_facecolor(), _arrow_direction(p.get_xy())) for p in ax.patches
+                        if isinstance(p, FancyArrow)]}
+            for ax in fig.axes]
+        return save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    return figures
+
+
 @pytest.mark.slow
-def test_goal_on_anymal_with_recording(tmp_path):
+def test_goal_on_anymal_with_recording(tmp_path, monkeypatch):
     from train.skill_runner import build_run
 
+    figures = _keep_figures(monkeypatch)
     cfg = _tiny_config(tmp_path / "run", 2, skill_dim=3)
     build_run(cfg, tmp_path / "run").save(tmp_path / "run" / "model_0.pt")
     goals = tmp_path / "goals.csv"
@@ -301,6 +331,22 @@ def test_goal_on_anymal_with_recording(tmp_path):
     assert r["env"] == "anymal" and r["worlds"] == 2 and r["steps"] == 20
     assert all(g["heading_error"] is not None for g in r["goals"])
     _images_open(out, ["goal_trajectories.png", "goal_profiles.png"])
+    # The profiles' third panel is each world's wrapped heading error (broken where it wraps), ending at
+    # goal.json's final one.
+    position, velocity, heading = figures["goal_profiles.png"]
+    assert len(heading["lines"]) == 2
+    for line, g in zip(heading["lines"], r["goals"]):
+        drawn = line[np.isfinite(line)]
+        assert np.all((drawn >= -np.pi) & (drawn < np.pi))
+        assert abs(line[-1]) == pytest.approx(g["heading_error"])
+    # The paths' figure: a red arrow per goal along its yaw, a blue one per world along its final heading.
+    (paths,) = figures["goal_trajectories.png"]
+    red = sorted(a for c, a in paths["arrows"] if c[:3] == (1.0, 0.0, 0.0))
+    np.testing.assert_allclose(red, [0.0, 1.57], atol=1e-3)
+    blue = [a for c, a in paths["arrows"] if c[:3] == (0.0, 0.0, 1.0)]
+    assert len(blue) == 2
+    for a, line, g in zip(blue, heading["lines"], r["goals"]):
+        assert np.angle(np.exp(1j * (a - g["goal"][2]))) == pytest.approx(line[-1], abs=1e-3)
     from pxr import Usd
 
     stage = Usd.Stage.Open(str(out / "goal.usd"))

@@ -116,18 +116,23 @@ def xy_comparison(path: Path, runs: dict[str, dict], extent: float) -> Path:
 
 
 def goal_trajectories(path: Path, xy: np.ndarray, mask: np.ndarray, skills: np.ndarray, goals: np.ndarray,
-                      radius: float, reach_radius: float) -> Path:
+                      radius: float, reach_radius: float, yaw: np.ndarray | None = None) -> Path:
     """XY paths (N, T, 2) coloured along the way by the direction of the skill in use (N, T, d), goals (N, K, 2 | 3)
-    as crosses with their reach circle, goal headings as red arrows."""
+    as crosses with their reach circle, goal headings as red arrows and, with the base ``yaw`` (N, T) [rad], the
+    heading each path ends with as a blue arrow (the paper's heading-tracking figure)."""
     fig, ax = plt.subplots(figsize=(5, 5))
     mask = np.asarray(mask, dtype=bool)
-    for p, m, z in zip(xy, mask, skills):
+    for i, (p, m, z) in enumerate(zip(xy, mask, skills)):
         p, z = p[m], z[m]
         if len(p) < 2:
             continue
         segments = np.stack((p[:-1], p[1:]), axis=1)
         ax.add_collection(LineCollection(segments, colors=skill_colors(z[:-1], radius), lw=1.3))
         ax.plot(p[0, 0], p[0, 1], "ko", ms=3)
+        if yaw is not None:
+            end = np.asarray(yaw)[i][m][-1]
+            ax.arrow(p[-1, 0], p[-1, 1], 0.4 * np.cos(end), 0.4 * np.sin(end), color="b", width=0.02,
+                     length_includes_head=True)
     flat = goals.reshape(-1, goals.shape[-1])
     for g in np.unique(flat, axis=0):
         ax.add_patch(plt.Circle((g[0], g[1]), reach_radius, fill=False, color="0.3", lw=0.8))
@@ -144,19 +149,22 @@ def goal_trajectories(path: Path, xy: np.ndarray, mask: np.ndarray, skills: np.n
 
 
 def goal_profiles(path: Path, time: np.ndarray, position: np.ndarray, velocity: np.ndarray, goal: np.ndarray,
-                  mask: np.ndarray, labels: list[str]) -> Path:
-    """Base position (top) and base velocity (bottom) over time for a few worlds (the paper's quantitative figure).
+                  mask: np.ndarray, labels: list[str], heading_error: np.ndarray | None = None) -> Path:
+    """Base position (top) and base velocity (below it) over time for a few worlds (the paper's quantitative
+    figure), and the heading error in a third panel when given.
 
     Args:
         time: (T,) [s].
         position: (n, T, 2) [m] base x, y (world-origin frame).
         velocity: (n, T, k) [m/s] base linear velocity (base frame for the ANYmal).
-        goal: (n, T, 2) [m] the goal active at each sample (dashed).
+        goal: (n, T, 2) [m] the goal active at each sample (dotted).
         mask: (n, T) bool, valid samples.
         labels: one per world.
+        heading_error: (n, T) [rad] base yaw minus the active goal's yaw, wrapped to [−π, π).
     """
     n = position.shape[0]
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True)
+    rows = 2 if heading_error is None else 3
+    fig, axes = plt.subplots(rows, 1, figsize=(7, 2.75 * rows), sharex=True)
     axis_names = "xyz"
     for i in range(n):
         m = np.asarray(mask[i], dtype=bool)
@@ -167,9 +175,16 @@ def goal_profiles(path: Path, time: np.ndarray, position: np.ndarray, velocity: 
         for a in range(min(velocity.shape[-1], 3)):
             axes[1].plot(time[m], velocity[i, m, a], ["-", "--", "-."][a], color=f"C{i}",
                          label=f"{labels[i]} v{axis_names[a]}")
+        if heading_error is not None:
+            t, e = time[m], heading_error[i, m]
+            cut = np.flatnonzero(np.abs(np.diff(e)) > np.pi) + 1  # a wrap past ±π: a gap, not a vertical line
+            axes[2].plot(np.insert(t, cut, np.nan), np.insert(e, cut, np.nan), color=f"C{i}", label=labels[i])
     axes[0].set_ylabel("base position [m]\n(dotted: goal)")
     axes[1].set_ylabel("base velocity [m/s]")
-    axes[1].set_xlabel("time [s]")
+    if heading_error is not None:
+        axes[2].set_ylabel("heading error [rad]")
+        axes[2].set_ylim(-np.pi, np.pi)
+    axes[-1].set_xlabel("time [s]")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=3)
