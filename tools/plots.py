@@ -122,6 +122,7 @@ def goal_trajectories(path: Path, xy: np.ndarray, mask: np.ndarray, skills: np.n
     heading each path ends with as a blue arrow (the paper's heading-tracking figure)."""
     fig, ax = plt.subplots(figsize=(5, 5))
     mask = np.asarray(mask, dtype=bool)
+    yaw = None if yaw is None else np.asarray(yaw)
     for i, (p, m, z) in enumerate(zip(xy, mask, skills)):
         p, z = p[m], z[m]
         if len(p) < 2:
@@ -130,7 +131,7 @@ def goal_trajectories(path: Path, xy: np.ndarray, mask: np.ndarray, skills: np.n
         ax.add_collection(LineCollection(segments, colors=skill_colors(z[:-1], radius), lw=1.3))
         ax.plot(p[0, 0], p[0, 1], "ko", ms=3)
         if yaw is not None:
-            end = np.asarray(yaw)[i][m][-1]
+            end = yaw[i, m][-1]
             ax.arrow(p[-1, 0], p[-1, 1], 0.4 * np.cos(end), 0.4 * np.sin(end), color="b", width=0.02,
                      length_includes_head=True)
     flat = goals.reshape(-1, goals.shape[-1])

@@ -268,9 +268,8 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTr
     skills = np.concatenate((r.skills, r.skills[:, -1:]), axis=1)  # s_T shown with the last step's skill
     plots.goal_trajectories(out / "goal_trajectories.png", xy, r.valid, skills, goals, run.radius, reach_radius, yaw)
     n = min(tracking.plot_worlds, W)
-    active_goal = goals[np.arange(W)[:, None], index]
-    heading_error = metrics.wrap_angle(yaw - active_goal[..., 2]) if heading else None
+    active_goal = goals[np.arange(n)[:, None], index[:n]]
+    heading_error = metrics.wrap_angle(yaw[:n] - active_goal[..., 2]) if heading else None
     plots.goal_profiles(out / "goal_profiles.png", np.arange(steps + 1) * r.dt, xy[:n], velocity[:n],
-                        active_goal[:n, :, :2], r.valid[:n], [f"world {w}" for w in range(n)],
-                        None if heading_error is None else heading_error[:n])
+                        active_goal[..., :2], r.valid[:n], [f"world {w}" for w in range(n)], heading_error)
     return result

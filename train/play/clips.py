@@ -60,7 +60,6 @@ class TrainingClips:
         run = self.run
         run.iteration = iteration
         path = rd.clip(self.run_dir, iteration)
-        path.parent.mkdir(parents=True, exist_ok=True)
         modes = [(net, net.training) for net in (run.actor, run.encoder)]
         try:
             for net, _ in modes:

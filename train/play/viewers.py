@@ -94,7 +94,7 @@ def make_viewer(cfg: PlayConfig, fps: int):
     """The Newton viewer of ``cfg.viewer``, or the headless one of ``cfg.video`` (``fps``: frames per second of a
     USD file). The folder of ``cfg.record`` is created here, once :func:`check_viewer`'s checks have passed."""
     if cfg.record:
-        Path(cfg.record).resolve().parent.mkdir(parents=True, exist_ok=True)
+        writable_folder(Path(cfg.record).resolve().parent, "--record")
     if cfg.video:
         from train.play.video import headless_viewer
 
