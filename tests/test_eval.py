@@ -265,6 +265,15 @@ def test_goal_file_with_yaw_needs_3d_skills(checkpoint, tmp_path, capsys):
     assert "headings need 3-D skills" in capsys.readouterr().err
 
 
+def test_axes_of_a_run_without_a_heading_name_the_checkpoint(checkpoint, tmp_path, capsys):
+    out = tmp_path / "new" / "axes"
+    assert main(["eval", "axes", "--checkpoint", str(checkpoint), "--device", "cpu", "--steps", "2",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert str(checkpoint) in err and "no base orientation" in err
+    assert not (tmp_path / "new").exists()
+
+
 def test_record_errors_name_the_flag(checkpoint, tmp_path, capsys, monkeypatch):
     assert main(["eval", "speed", "--checkpoint", str(checkpoint), "--device", "cpu", "--trajectories", "2",
                  "--steps", "2", "--out", str(tmp_path), "--record", str(tmp_path / "r.usd")]) == 2

@@ -19,6 +19,7 @@ from csd.config import report_cpu_defaults, resolve_device
 from csd.env.registry import policy_dt
 from csd.policies import SHIPPED, SHIPPED_EVAL, checkpoint_file
 from train.checkpoint import env_of, read_checkpoint, require_robot, run_config
+from train.evaluation import axes as ax
 from train.evaluation import coverage as cov
 from train.evaluation import goal as gl
 from train.evaluation import speed as sp
@@ -156,6 +157,19 @@ def _goal(args: argparse.Namespace) -> None:
         _constant_phi(args.checkpoint, "z = φ(g) − φ(s) was 0 at every step, so the policy was given no goal")
 
 
+def _axes(args: argparse.Namespace) -> None:
+    loaded = read_checkpoint(args.checkpoint)
+    cfg = run_config(loaded, args.checkpoint)
+    require_latent_space(cfg, args.checkpoint)
+    if args.skills <= 0:
+        raise ValueError(f"--skills must be > 0, got {args.skills}")
+    out = _out(args, loaded=loaded)
+    run = open_run(args.checkpoint, args.device, args.num_envs, max(args.skills, 2 * cfg.skill.skill_dim),
+                   args.steps, loaded)
+    print(ax.markdown(ax.evaluate_axes(run, out, args.skills, args.steps, args.seed)), end="")
+    print(f"→ {out}")
+
+
 def _constant_phi(checkpoint: str, what: str) -> None:
     print(f"warning: φ of {checkpoint} is constant on these rollouts: {what} (its training's "
           "Skill/encoder_live_units says when φ died)", file=sys.stderr)
@@ -203,7 +217,7 @@ def _export(args: argparse.Namespace) -> None:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """The ``csd eval`` command tree."""
-    ev = sub.add_parser("eval", help="evaluate a checkpoint: speed, coverage, goal tracking, comparison, export")
+    ev = sub.add_parser("eval", help="evaluate a checkpoint: speed, coverage, goal tracking, latent axes, comparison, export")
     ev_sub = ev.add_subparsers(dest="eval_command", required=True)
     trajectories = f"(default: {sp.TRAJECTORIES['cuda']}; {sp.TRAJECTORIES['cpu']} on the CPU)"
 
@@ -277,6 +291,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"heading tolerance [rad] (default: {metrics.HEADING_TOLERANCE})")
     p.add_argument("--seed", type=int, default=0, help="seed of random goals (default: 0)")
     p.set_defaults(func=_goal)
+
+    p = ev_sub.add_parser("axes", help="how far moving and turning the base move φ, and what a skill along each "
+                                       "latent axis does")
+    common(p)
+    p.add_argument("--skills", type=int, default=ax.SKILLS,
+                   help=f"random skills of length {ax.SKILL_FRACTION:g} R whose states are probed (default: {ax.SKILLS})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random skills (default: 0)")
+    p.set_defaults(func=_axes)
 
     p = ev_sub.add_parser("compare", help="speed, coverage and goal metrics of several checkpoints side by side")
     p.add_argument("--checkpoints", nargs="+", required=True,

@@ -1,0 +1,119 @@
+"""``csd eval axes``: what a trained φ's latent axes encode, where the base is and which way it faces.
+
+Two measurements, written to ``axes.json`` and printed as Markdown:
+
+- **Sensitivity.** At the spawn states of an episode under random skills of length 0.8 R, and at the last
+  states of the worlds that did not fall, the latent step φ(s') − φ(s) of the same state with the base moved
+  1 m along world x, 1 m along world y, or turned 0.5 rad about world z
+  (:meth:`csd.goal.GoalController.desired_state`, as goal tracking builds s_goal). Each state gives a d × 3
+  matrix: its columns' norms and singular values, averaged over the states, and for d = 3 the share of the
+  turn's step outside the plane of the two moves' (1: the turn has a latent direction of its own, a heading
+  axis; 0: turning reads as moving).
+- **Axis skills.** One episode per skill ±0.8 R along each latent axis: the yaw it turns [rad] and the base's
+  displacement [m].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from csd.goal import GoalController, yaw_of_quat
+from train.evaluation.loading import LoadedRun
+from train.evaluation.rollouts import base_xy, base_yaw, rollout_skills, write_json
+
+PROBES = (("x", 1.0), ("y", 1.0), ("yaw", 0.5))
+"""The probe moves: name and size ([m] along world x or y, [rad] about world z)."""
+SKILL_FRACTION = 0.8
+"""Skills of this fraction of the radius R (inside the prior's support, away from its rim)."""
+SKILLS = 16
+"""Random skills (worlds) of the sensitivity rollout by default."""
+
+
+def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.Tensor,
+                position_columns: tuple[int, int], quat_columns: tuple[int, int]) -> dict:
+    """The latent step of each probe move at raw states (B, S) (see the module's docstring).
+
+    Returns ``column_norm`` {probe: mean ‖Δφ‖}, ``singular_values`` (min(d, 3),) averaged over the states and,
+    for d = 3, ``turn_outside_moves``: the mean share of the turn's ‖Δφ‖ normal to the moves' plane (else None).
+    """
+    gc = GoalController(encoder, position_columns, quat_columns, radius=1.0)
+    p0, (q0, q1) = position_columns[0], quat_columns
+    here = torch.cat((states[:, p0:p0 + 2], yaw_of_quat(states[:, q0:q1])[:, None]), dim=1)
+    with torch.no_grad():
+        phi = encoder(states)
+        moves = []
+        for k, (_, size) in enumerate(PROBES):
+            goal = here.clone()
+            goal[:, k] += size
+            moves.append(encoder(gc.desired_state(states, goal)) - phi)
+    J = torch.stack(moves, dim=2).double()  # (B, d, probes)
+    outside = None
+    if J.shape[1] == 3:
+        normal = torch.nn.functional.normalize(torch.linalg.cross(J[:, :, 0], J[:, :, 1], dim=1), dim=1)
+        turn = J[:, :, 2]
+        outside = float(((normal * turn).sum(1).abs() / torch.linalg.vector_norm(turn, dim=1).clamp_min(1e-12)).mean())
+    return {
+        "column_norm": {name: float(n) for (name, _), n in zip(PROBES, torch.linalg.vector_norm(J, dim=1).mean(0))},
+        "singular_values": torch.linalg.svdvals(J).mean(0).tolist(),
+        "turn_outside_moves": outside,
+    }
+
+
+def axis_skills(skill_dim: int, radius: float) -> torch.Tensor:
+    """(2d, d): ±``SKILL_FRACTION`` · R along each latent axis, the + skill of an axis first."""
+    eye = torch.eye(skill_dim)
+    return SKILL_FRACTION * radius * torch.stack([s * e for e in eye for s in (1.0, -1.0)])
+
+
+def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | None = None, seed: int = 0) -> dict:
+    """Both measurements (see the module's docstring) of a run whose env has a base heading (the ANYmal's), with
+    ``skills`` random skills and episodes of ``steps`` policy steps (default: the run's) → ``axes.json``."""
+    if run.quat_columns is None:
+        raise ValueError(f"{run.path}: its env's state has no base orientation, so φ has no heading to measure")
+    steps = steps or int(run.env.max_episode_length)
+    g = torch.Generator().manual_seed(seed)
+    random = torch.nn.functional.normalize(torch.randn(skills, run.skill_dim, generator=g), dim=1)
+    spread = rollout_skills(run, SKILL_FRACTION * run.radius * random, steps, desc="sensitivity")
+    standing = torch.from_numpy(spread.valid[:, -1] & ~spread.fell).to(run.device)  # a fallen world ends reset
+    states = torch.from_numpy(spread.states).to(run.device)
+    end, p0 = states[standing, -1], run.position_columns[0]
+    ends = {"spawn": states[:, 0]} | ({"end": end} if len(end) else {})
+    walked = torch.linalg.vector_norm(end[:, p0:p0 + 2] - states[standing, 0, p0:p0 + 2], dim=1)
+    result = {**run.describe(), "steps": steps, "skills": skills, "seed": seed, "probes": dict(PROBES),
+              "end_distance": float(walked.mean()) if len(end) else None,
+              "sensitivity": {at: sensitivity(run.encoder, s, run.position_columns, run.quat_columns)
+                              for at, s in ends.items()}}
+    axes = axis_skills(run.skill_dim, run.radius)
+    r = rollout_skills(run, axes, steps, desc="axis skills")
+    yaw = np.unwrap(base_yaw(run, r.states), axis=1)
+    xy = base_xy(run, r.states)
+    result["axis_skills"] = [
+        {"skill": z.tolist(), "yaw_turned": float(yaw[i, -1] - yaw[i, 0]),
+         "displacement": (xy[i, -1] - xy[i, 0]).tolist(), "fell": bool(r.fell[i])}
+        for i, z in enumerate(axes)]
+    write_json(out / "axes.json", result)
+    return result
+
+
+def markdown(result: dict) -> str:
+    """The two tables of :func:`evaluate_axes`' result."""
+    names = list(result["probes"])
+    lines = ["| states | " + " | ".join(f"‖Δφ‖ of {n} {result['probes'][n]:g}" for n in names)
+             + " | singular values | turn outside the moves' plane |",
+             "|---|" + "---|" * (len(names) + 2)]
+    for at, r in result["sensitivity"].items():
+        where = "spawn" if at == "spawn" else f"end ({result['end_distance']:.1f} m out)"
+        outside = "" if r["turn_outside_moves"] is None else f"{r['turn_outside_moves']:.2f}"
+        lines.append(f"| {where} | " + " | ".join(f"{r['column_norm'][n]:.3g}" for n in names) + " | "
+                     + ", ".join(f"{v:.3g}" for v in r["singular_values"]) + f" | {outside} |")
+    if "end" not in result["sensitivity"]:
+        lines.append("| end | every world fell |" + " |" * (len(names) + 1))
+    lines += ["", "| skill | yaw turned [rad] | displacement [m] | fell |", "|---|---|---|---|"]
+    for a in result["axis_skills"]:
+        lines.append(f"| {', '.join(f'{v + 0.0:g}' for v in a['skill'])} | {a['yaw_turned']:.2f} | "
+                     f"{', '.join(f'{v:.2f}' for v in a['displacement'])} | {a['fell']} |")
+    return "\n".join(lines) + "\n"
