@@ -67,6 +67,7 @@ class ExportSpec:
         unit_length: the goal skills are unit vectors (see :class:`csd.goal.GoalController`).
         position_columns: (start, stop) of the base position in the state.
         quat_columns: (start, stop) of the base quaternion (x, y, z, w) in the state, or ``None``.
+        unique_quat: that quaternion is kept to w ≥ 0 (the env's ``unique_quat``).
         offset: (A,) offset of the targets (the env's ``ActionMeaning``: the nominal joint angles, or zeros).
         scale: scale of the targets (the env's ``ActionMeaning``: the action scale [rad], or the speed [m/s]).
         target_name: name of the controller's output (``joint_targets`` or ``velocity``).
@@ -82,6 +83,7 @@ class ExportSpec:
     scale: float
     target_name: str
     unit_length: bool = False
+    unique_quat: bool = False
 
 
 def _onnx(module: nn.Module, inputs: tuple[torch.Tensor, ...], path: Path, input_names: list[str], output_name: str) -> float:
@@ -121,7 +123,8 @@ def export(actor: MLPModel, encoder: nn.Module, spec: ExportSpec, out: str | Pat
     onnx_policy = actor.as_onnx().to("cpu").eval()
     jit_policy = actor.as_jit().to("cpu").eval()
     encoder_cpu = _cpu_copy(encoder)
-    controller = GoalController(encoder_cpu, spec.position_columns, spec.quat_columns, spec.radius, spec.unit_length)
+    controller = GoalController(encoder_cpu, spec.position_columns, spec.quat_columns, spec.radius, spec.unit_length,
+                                spec.unique_quat)
     goal_policy = GoalTrackingPolicy(onnx_policy, controller, torch.tensor(spec.offset), spec.scale).eval()
     goal_columns = 3 if spec.quat_columns is not None and spec.skill_dim == 3 else 2
 
@@ -131,7 +134,7 @@ def export(actor: MLPModel, encoder: nn.Module, spec: ExportSpec, out: str | Pat
         q0, q1 = spec.quat_columns
         quat = torch.randn(batch, 4, generator=generator)
         quat = quat / quat.norm(dim=1, keepdim=True)
-        state[:, q0:q1] = torch.where(quat[:, 3:] < 0, -quat, quat)
+        state[:, q0:q1] = torch.where(quat[:, 3:] < 0, -quat, quat) if spec.unique_quat else quat
     goal = random_goals(batch, goal_columns, generator)
     policy_obs = obs[:, : spec.policy_dim]
 
@@ -164,6 +167,7 @@ def export(actor: MLPModel, encoder: nn.Module, spec: ExportSpec, out: str | Pat
         "unit_length_skills": spec.unit_length,
         "position_columns": list(spec.position_columns),
         "quat_columns": list(spec.quat_columns) if spec.quat_columns is not None else None,
+        "unique_quat": spec.unique_quat,
         "target_offset": list(spec.offset),
         "target_scale": spec.scale,
         "onnx_max_abs_error": errors,

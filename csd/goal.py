@@ -40,17 +40,20 @@ def quat_multiply(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     )
 
 
-def replace_yaw(quat: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:
+def replace_yaw(quat: torch.Tensor, yaw: torch.Tensor, unique: bool = False) -> torch.Tensor:
     """The orientation ``quat`` (..., 4), (x, y, z, w), turned about world z so that its yaw is ``yaw`` (...,).
 
     Roll and pitch (the tilt) are unchanged because the turn is a pre-multiplication by a rotation about
-    the world vertical. The result is sign-canonicalised to w ≥ 0, the env's convention.
+    the world vertical. The turn is the shorter one (at most π), so the result is the cover of the new
+    attitude nearest ``quat``, as a base turning there would integrate it; ``unique``: flipped to w ≥ 0
+    instead (``EnvConfig.unique_quat``).
     """
-    half = 0.5 * (yaw - yaw_of_quat(quat))
+    delta = yaw - yaw_of_quat(quat)
+    half = 0.5 * torch.atan2(torch.sin(delta), torch.cos(delta))
     zero = torch.zeros_like(half)
     turn = torch.stack((zero, zero, torch.sin(half), torch.cos(half)), dim=-1)
     q = quat_multiply(turn, quat)
-    return torch.where(q[..., 3:4] < 0, -q, q)
+    return torch.where(q[..., 3:4] < 0, -q, q) if unique else q
 
 
 def clip_to_radius(z: torch.Tensor, radius: float) -> torch.Tensor:
@@ -70,6 +73,7 @@ class GoalController(nn.Module):
             state has none (goals then carry no heading).
         radius: R, the skill radius.
         unit_length: z_des normalised to unit length instead of clipped to R.
+        unique_quat: the state's quaternion is kept to w ≥ 0 (the env's ``unique_quat``), and so is s_des's.
     """
 
     def __init__(
@@ -79,6 +83,7 @@ class GoalController(nn.Module):
         quat_columns: tuple[int, int] | None,
         radius: float,
         unit_length: bool = False,
+        unique_quat: bool = False,
     ) -> None:
         super().__init__()
         if position_columns[1] - position_columns[0] < 2:
@@ -92,6 +97,7 @@ class GoalController(nn.Module):
         self.quat_columns = quat_columns
         self.radius = float(radius)
         self.unit_length = unit_length
+        self.unique_quat = unique_quat
 
     def desired_state(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """s_des: ``state`` (B, S) with the base x, y set to ``goal[:, :2]`` and, for (B, 3) goals, the yaw to ``goal[:, 2]``."""
@@ -104,7 +110,7 @@ class GoalController(nn.Module):
             if self.quat_columns is None:
                 raise ValueError("goal headings need a state with a base quaternion; this state has none")
             q0, q1 = self.quat_columns
-            quat = replace_yaw(state[:, q0:q1], goal[:, 2].to(state.dtype))
+            quat = replace_yaw(state[:, q0:q1], goal[:, 2].to(state.dtype), self.unique_quat)
             s_des = torch.cat((s_des[:, :q0], quat, s_des[:, q1:]), dim=1)
         return s_des
 

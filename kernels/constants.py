@@ -28,6 +28,7 @@ class RunConstants:
     above the limit; inf: none), air_time_target [s]: of the reward terms.
     max_episode_length: [policy steps] an episode times out when its length reaches this.
     terminate_on_base_contact: end the episode when the base touches the ground.
+    unique_quat: the base quaternion of ``state`` and ``policy`` flipped to w ≥ 0; else as integrated.
     seed: of the reset randomisation.
     spawn_height [m], spawn_xy_range [m], spawn_yaw_range [rad], joint_noise [rad]: a reset's base height
     and the half-widths of its uniform xy offset, yaw and noise on the nominal joint angles.
@@ -52,6 +53,7 @@ class RunConstants:
     air_time_target: wp.float32
     max_episode_length: wp.int32
     terminate_on_base_contact: wp.bool
+    unique_quat: wp.bool
     seed: wp.int32
     spawn_height: wp.float32
     spawn_xy_range: wp.float32

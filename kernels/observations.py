@@ -16,7 +16,8 @@ frames, which is what the USD importer and ``add_joint_free`` build):
 
 Observations use :func:`base_velocity_in_base_frame`: the velocity of the base frame *origin*
 and the angular velocity, both in the base frame. Joint positions are relative to the nominal
-pose, the quaternion is sign-canonicalised to w ≥ 0, ``base_pos`` is the base origin in the
+pose, the quaternion is the simulator's (or, with ``m.unique_quat``, flipped to w ≥ 0: no single sign
+choice is continuous, and that one jumps at every rotation by π), ``base_pos`` is the base origin in the
 world frame (every world shares the origin: worlds do not collide with one another, so none is
 spaced out), ``base_height`` is the base origin's world z (flat ground), ``feet_contact`` is 1
 where a foot sphere's force exceeds the threshold.
@@ -113,14 +114,13 @@ def base_velocity_in_base_frame(rot: wp.quat, v_com_world: wp.vec3, omega_world:
 
 @wp.func
 def _base_state(m: RunConstants, joint_q: wp.array2d(dtype=wp.float32), joint_qd: wp.array2d(dtype=wp.float32), w: int):
-    """(orientation with w ≥ 0, base-frame origin velocity, base-frame angular velocity, base-frame gravity)."""
+    """(orientation, base-frame origin velocity, base-frame angular velocity, base-frame gravity)."""
     rot = wp.quat(joint_q[w, 3], joint_q[w, 4], joint_q[w, 5], joint_q[w, 6])
     v_com = wp.vec3(joint_qd[w, 0], joint_qd[w, 1], joint_qd[w, 2])
     omega = wp.vec3(joint_qd[w, 3], joint_qd[w, 4], joint_qd[w, 5])
     v_b, omega_b = base_velocity_in_base_frame(rot, v_com, omega, m.base_com)
     g_b = wp.quat_rotate_inv(rot, wp.vec3(0.0, 0.0, -1.0))
-    # q and −q are the same attitude; φ and the policy only ever see the w ≥ 0 cover.
-    if rot[3] < 0.0:
+    if m.unique_quat and rot[3] < 0.0:
         rot = -rot
     return rot, v_b, omega_b, g_b
 

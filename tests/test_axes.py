@@ -66,6 +66,23 @@ def test_a_turn_that_reads_as_a_move_has_no_heading_axis():
     assert r["turn_outside_moves"] == pytest.approx(0.0, abs=1e-6)
 
 
+@pytest.mark.parametrize("unique_quat", [False, True])
+def test_a_phi_of_the_raw_quaternion_tears_at_yaw_pi_only_on_the_unique_cover(unique_quat):
+    rng = np.random.default_rng(3)
+    A = torch.from_numpy(rng.normal(size=(3, 4)))
+    states = _states(rng, 10)
+    if not unique_quat:  # as integrated, on either cover
+        states[:, QUAT[0]:QUAT[1]] *= torch.from_numpy(rng.choice([-1.0, 1.0], size=(10, 1)))
+    r = axes.sensitivity(lambda s: s[:, QUAT[0]:QUAT[1]] @ A.T, states, POSITION, QUAT, unique_quat)
+    # A level base turned from yaw ∓ε to ±ε (ε = WRAP_TURN / 2): about 0 only q_z moves, by 2 sin(ε/2); about π
+    # q_w moves as much, or, flipped to w ≥ 0, q_z jumps by 2 cos(ε/2).
+    half = axes.WRAP_TURN / 4
+    z, w = np.linalg.norm(A.numpy()[:, 2]), np.linalg.norm(A.numpy()[:, 3])
+    pi_step = 2 * np.cos(half) * z if unique_quat else 2 * np.sin(half) * w
+    assert r["wrap_turn"]["through_pi"] == pytest.approx(pi_step, rel=1e-9)
+    assert r["wrap_turn"]["through_zero"] == pytest.approx(2 * np.sin(half) * z, rel=1e-9)
+
+
 def test_axis_skills_lie_along_each_axis_both_ways():
     z = axes.axis_skills(3, 50.0)
     np.testing.assert_allclose(z.numpy(), 40.0 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
@@ -73,10 +90,11 @@ def test_axis_skills_lie_along_each_axis_both_ways():
 
 
 def test_the_table_says_when_every_world_fell():
-    spawn = {"column_norm": {"x": 1.0, "y": 1.0, "yaw": 0.5}, "singular_values": [1.0, 0.5], "turn_outside_moves": None}
+    spawn = {"column_norm": {"x": 1.0, "y": 1.0, "yaw": 0.5}, "singular_values": [1.0, 0.5], "turn_outside_moves": None,
+             "wrap_turn": {"through_pi": 7.0, "through_zero": 0.1}}
     table = axes.markdown({"probes": dict(axes.PROBES), "end_distance": None, "sensitivity": {"spawn": spawn},
                            "axis_skills": []})
-    assert "| spawn | 1 | 1 | 0.5 | 1, 0.5 |  |" in table and "| end | every world fell |" in table
+    assert "| spawn | 1 | 1 | 0.5 | 1, 0.5 |  | 7 | 0.1 |" in table and "| end | every world fell |" in table
 
 
 @pytest.mark.slow

@@ -68,10 +68,12 @@ def test_old_anymal_checkpoint_keeps_the_drive_and_reward_it_was_trained_with():
 
     path = DATA / "anymal_model_1.pt"
     cfg = run_config(read_checkpoint(path), path)
-    assert (cfg.env.control.actuator, cfg.env.joint_vel_excess_max, cfg.skill.encoder_activation) == ("ideal", 0.0, "relu")
-    # A config written today names all three, so it reads back as written, legacy or not.
+    old = (cfg.env.control.actuator, cfg.env.joint_vel_excess_max, cfg.env.unique_quat, cfg.skill.encoder_activation)
+    assert old == ("ideal", 0.0, True, "relu")
+    # A config written today names all four, so it reads back as written, legacy or not.
     new = TrainConfig()
-    assert (new.env.control.actuator, new.env.joint_vel_excess_max, new.skill.encoder_activation) == ("dc", 1.0, "lrelu")
+    assert (new.env.control.actuator, new.env.joint_vel_excess_max, new.env.unique_quat,
+            new.skill.encoder_activation) == ("dc", 1.0, False, "lrelu")
     assert from_dict(TrainConfig, to_dict(new), legacy=True) == new
 
 

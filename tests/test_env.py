@@ -4,6 +4,7 @@ masked resets, skills and bad configuration."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pytest
 import torch
@@ -11,6 +12,7 @@ import warp as wp
 
 from csd.config import ControlConfig, EnvConfig
 from csd.env.anymal import AnymalEnv
+from csd.goal import yaw_of_quat
 from kernels import observations as obs_k
 from kernels import rewards
 
@@ -395,3 +397,20 @@ def test_the_pd_loop_drives_newtons_joints_to_the_targets_the_actions_declare():
     torch.testing.assert_close(wp.to_torch(env.d.q_target), target, rtol=0.0, atol=1e-6)
     assert float(wp.to_torch(env.d.contact_force).abs().max()) == 0.0  # still falling: nothing but the PD acts
     torch.testing.assert_close(joints(), target, rtol=0.0, atol=0.02)
+
+
+@pytest.mark.parametrize("unique_quat", [False, True])
+def test_a_base_turning_through_yaw_pi_keeps_its_quaternion_continuous_unless_kept_unique(unique_quat):
+    """In flight (spawned 2 m up) a base spinning at 3 rad/s about z from yaw π − 0.1 crosses ±π in its second step."""
+    env = _env(num_envs=1, spawn_height=2.0, spawn_yaw_range=0.0, unique_quat=unique_quat)
+    half = 0.5 * (torch.pi - 0.1)
+    wp.to_torch(env.scene.joint_q_2d)[0, 3:7] = torch.tensor([0.0, 0.0, math.sin(half), math.cos(half)])
+    wp.to_torch(env.scene.joint_qd_2d)[0, 3:6] = torch.tensor([0.0, 0.0, 3.0])
+    quats = torch.stack([env.step(torch.zeros(1, 12))[0]["state"][0, STATE["base_quat"]].clone() for _ in range(5)])
+    yaw = yaw_of_quat(quats)
+    assert yaw[0] > 3.0 and -3.0 < yaw[-1] < -2.5, "the base turned through ±π"
+    steps = torch.linalg.vector_norm(quats.diff(dim=0), dim=1)
+    if unique_quat:
+        assert steps.max() > 1.9 and (quats[:, 3] >= 0).all()
+    else:
+        assert steps.max() < 0.1 and quats[-1, 3] < 0, "the simulator's quaternion, on through the other cover"

@@ -461,17 +461,18 @@ def test_curves_command(tmp_path, capsys):
     _images_open(out, ["curves.png"])
 
 
-def test_curves_repeat_a_run_older_than_the_drive_and_the_velocity_cap(tmp_path):
+def test_curves_repeat_a_run_older_than_the_drive_the_velocity_cap_and_the_free_quaternion(tmp_path):
     _logged_run(tmp_path / "run", [{0: (1.0, 2.0)}])
     config = tmp_path / "run" / "config.json"
     data = json.loads(config.read_text())
     del data["env"]["control"]["actuator"], data["env"]["joint_vel_excess_max"], data["skill"]["encoder_activation"]
+    del data["env"]["unique_quat"]
     config.write_text(json.dumps(data))
     out = tmp_path / "out"
     assert main(["eval", "curves", "--runs", str(tmp_path / "run"), "--out", str(out)]) == 0
     command = json.loads((out / "curves.json").read_text())["run"]["run"]["command"]
     assert "--actuator ideal" in command and "--joint-vel-excess-max 0.0" in command
-    assert "--encoder-activation relu" in command
+    assert "--encoder-activation relu" in command and "--unique-quat" in command
 
 
 def test_curves_summarise_each_runs_last_iterations(tmp_path, capsys):

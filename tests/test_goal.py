@@ -78,22 +78,41 @@ def test_unit_length_goal_skills_are_the_unit_latent_displacement():
     assert np.linalg.norm(d, axis=1).min() < 0.5  # short displacements are lengthened, not only long ones cut
 
 
-def test_z_des_3d_goal_replaces_the_yaw_and_keeps_the_tilt():
+@pytest.mark.parametrize("unique_quat", [False, True])
+def test_z_des_3d_goal_replaces_the_yaw_and_keeps_the_tilt(unique_quat):
     rng = np.random.default_rng(1)
     s, yaw, pitch, roll = _states(rng, 40)
+    if not unique_quat:  # as integrated, a state's quaternion is on either cover
+        s[:, QUAT[0]:QUAT[1]] *= rng.choice([-1.0, 1.0], size=(40, 1))
     goal = np.concatenate((rng.uniform(-3, 3, size=(40, 2)), rng.uniform(-np.pi, np.pi, size=(40, 1))), axis=1)
     enc = _encoder(STATE_DIM, 3, 1)
     radius = 0.3
-    controller = GoalController(enc, POS, QUAT, radius)
+    controller = GoalController(enc, POS, QUAT, radius, unique_quat=unique_quat)
     got = controller(torch.from_numpy(s), torch.from_numpy(goal)).detach().numpy()
     s_des = s.copy()
     s_des[:, POS[0]:POS[0] + 2] = goal[:, :2]
-    s_des[:, QUAT[0]:QUAT[1]] = _canonical(_quat_zyx(goal[:, 2], pitch, roll))
+    q_des = _quat_zyx(goal[:, 2], pitch, roll)
+    # Unique: the w ≥ 0 cover; else the one nearest the state's, where a turn of at most π would bring it.
+    near = np.sign(np.sum(q_des * s[:, QUAT[0]:QUAT[1]], axis=1, keepdims=True))
+    s_des[:, QUAT[0]:QUAT[1]] = _canonical(q_des) if unique_quat else near * q_des
     want = _clip(_phi_numpy(enc, s_des) - _phi_numpy(enc, s), radius)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-10)
     desired = controller.desired_state(torch.from_numpy(s), torch.from_numpy(goal)).detach().numpy()
     np.testing.assert_allclose(desired, s_des, atol=1e-12)
-    assert np.all(desired[:, QUAT[1] - 1] >= 0)
+    assert np.all(desired[:, QUAT[1] - 1] >= 0) == unique_quat
+
+
+def test_a_goal_heading_across_yaw_pi_is_a_short_turn_of_the_state():
+    """A level base at yaw π − 0.01 and a goal yaw of −π + 0.01 are 0.02 rad apart: so are their quaternions,
+    unless w ≥ 0 is kept, which puts the goal on the other side of a jump of 2."""
+    s = np.zeros((1, STATE_DIM))
+    s[:, QUAT[0]:QUAT[1]] = _quat_zyx(np.array([np.pi - 0.01]), np.zeros(1), np.zeros(1))
+    goal = torch.tensor([[0.0, 0.0, -np.pi + 0.01]], dtype=torch.float64)
+    enc = _encoder(STATE_DIM, 3, 2)
+    for unique_quat, distance in ((False, 2 * np.sin(0.005)), (True, 2 * np.cos(0.005))):
+        desired = GoalController(enc, POS, QUAT, 1.0, unique_quat=unique_quat).desired_state(torch.from_numpy(s), goal)
+        step = desired[0, QUAT[0]:QUAT[1]].numpy() - s[0, QUAT[0]:QUAT[1]]
+        assert np.linalg.norm(step) == pytest.approx(distance, rel=1e-9)
 
 
 def test_yaw_of_quat_on_random_rotations():

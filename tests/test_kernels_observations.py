@@ -50,7 +50,8 @@ def test_layout_sizes_and_slices() -> None:
         slices((("a", 1), ("a", 2)))
 
 
-def test_pack_observations_matches_numpy() -> None:
+@pytest.mark.parametrize("unique_quat", [False, True])
+def test_pack_observations_matches_numpy(unique_quat: bool) -> None:
     rng = np.random.default_rng(2)
     q_index = (7 + rng.permutation(12)).astype(np.int32)
     qd_index = (6 + rng.permutation(12)).astype(np.int32)
@@ -71,7 +72,7 @@ def test_pack_observations_matches_numpy() -> None:
     a = lambda x: wp.array(x, device=DEVICE)  # noqa: E731
     m = RunConstants()
     m.q_index, m.qd_index, m.q_nom = a(q_index), a(qd_index), a(q_nom)
-    m.base_com, m.contact_threshold = wp.vec3(*base_com), threshold
+    m.base_com, m.contact_threshold, m.unique_quat = wp.vec3(*base_com), threshold, unique_quat
     d = SimpleNamespace(joint_q=a(joint_q), joint_qd=a(joint_qd), actions=a(actions), contact_force=a(contact),
                         projected_gravity=wp.zeros((W, 3), dtype=wp.float32, device=DEVICE))
     obs = Observations.zeros(W, D, DEVICE)
@@ -86,8 +87,8 @@ def test_pack_observations_matches_numpy() -> None:
     v_b = np.einsum("nji,nj->ni", R, v_origin_world)
     omega_b = np.einsum("nji,nj->ni", R, omega)
     g_b = np.einsum("nji,j->ni", R, np.array([0.0, 0.0, -1.0]))
-    quat_canon = np.where(quat[:, 3:4] < 0, -quat, quat)
-    assert np.all(quat_canon[:, 3] >= 0)
+    # Unique: the w ≥ 0 cover; else the simulator's quaternion, whichever cover it is on.
+    base_quat = np.where(quat[:, 3:4] < 0, -quat, quat) if unique_quat else quat
     joint_pos = joint_q[:, q_index] - q_nom
     joint_vel = joint_qd[:, qd_index]
     feet = (contact[:, 13:17] > threshold).astype(np.float32)
@@ -98,7 +99,7 @@ def test_pack_observations_matches_numpy() -> None:
     expected = {
         "base_lin_vel": v_b,
         "base_ang_vel": omega_b,
-        "base_quat": quat_canon,
+        "base_quat": base_quat,
         "joint_pos": joint_pos,
         "joint_vel": joint_vel,
         "actions": actions,

@@ -185,6 +185,10 @@ class EnvConfig:
     joint_vel_excess_max: float = opt(
         1.0, "cap on each joint's speed above its limit in joint_vel_limits [rad/s], as Isaac Lab and "
              "legged_gym compute the term; 0: no cap, the paper's table read literally")
+    unique_quat: bool = opt(
+        False, "the base quaternion φ and the policy see: off, the simulator's as it integrates, continuous along an "
+               "episode (Isaac Lab's root_quat_w); on, flipped to w >= 0, one per attitude but with a jump of 2 "
+               "wherever a level base turns through yaw ±π (Isaac Lab's make_quat_unique)")
     reward_terms: tuple[str, ...] = opt(
         TERMS,
         "extrinsic reward terms that are computed (see kernels/rewards.py)",

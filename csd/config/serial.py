@@ -18,10 +18,11 @@ RETIRED: dict[type, tuple[str, ...]] = {PPOConfig: ("cuda_graphs", "overlap_upda
 ``overlap_updates`` were folded into ``fast_update``, which on CUDA does what they turned on;
 ``effort_limit`` (always 80 N·m) is the robot's drive's (``robots/``)."""
 
-LEGACY: dict[type, dict[str, Any]] = {ControlConfig: {"actuator": "ideal"}, EnvConfig: {"joint_vel_excess_max": 0.0},
+LEGACY: dict[type, dict[str, Any]] = {ControlConfig: {"actuator": "ideal"},
+                                      EnvConfig: {"joint_vel_excess_max": 0.0, "unique_quat": True},
                                       SkillConfig: {"encoder_activation": "relu"}}
 """What a run whose config predates a field ran with, where that differs from today's default: the ideal
-drive, the uncapped velocity-limit term, and ReLU encoders. Reading a stored run's config (a checkpoint's, a run directory's
+drive, the uncapped velocity-limit term, the w ≥ 0 base quaternion, and ReLU encoders. Reading a stored run's config (a checkpoint's, a run directory's
 ``config.json``) with ``legacy=True`` fills them in, so an old run resumes, evaluates and is described as it
 was trained."""
 

@@ -113,6 +113,7 @@ class AnymalEnv(SkillEnv):
         m.air_time_target = cfg.air_time_target
         m.max_episode_length = self.max_episode_length
         m.terminate_on_base_contact = cfg.terminate_on_base_contact
+        m.unique_quat = self.unique_quat = cfg.unique_quat
         m.seed = seed
         m.spawn_height, m.spawn_xy_range = cfg.spawn_height, cfg.spawn_xy_range
         m.spawn_yaw_range, m.joint_noise = cfg.spawn_yaw_range, cfg.joint_noise

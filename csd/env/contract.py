@@ -65,6 +65,10 @@ class SkillEnv(VecEnv):
     base_heading: slice | None
     """The ``state`` columns of the base orientation, a quaternion (x, y, z, w); ``None`` for an env without a heading."""
 
+    unique_quat: bool
+    """Whether that quaternion is kept to w ≥ 0 (``EnvConfig.unique_quat``); a goal state built from a state
+    (:class:`csd.goal.GoalController`) follows the same convention."""
+
     base_velocity: slice | None
     """The ``state`` columns of the base's linear velocity [m/s], its planar velocity (x, y) first, in the frame the
     env states it in (the ANYmal-C's base frame); ``None`` where the state holds none (:meth:`planar_velocity`

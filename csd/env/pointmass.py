@@ -69,6 +69,7 @@ class PointMassEnv(SkillEnv):
 
     kind = "pointmass"
     base_heading = None
+    unique_quat = False
     scene = None  # no Newton scene: nothing to record to USD
 
     def __init__(

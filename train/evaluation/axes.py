@@ -8,7 +8,9 @@ Two measurements, written to ``axes.json`` and printed as Markdown:
   (:meth:`csd.goal.GoalController.desired_state`, as goal tracking builds s_goal). Each state gives a d × 3
   matrix: its columns' norms and singular values, averaged over the states, and for d = 3 the share of the
   turn's step outside the plane of the two moves' (1: the turn has a latent direction of its own, a heading
-  axis; 0: turning reads as moving).
+  axis; 0: turning reads as moving). And the latent step of a small turn through yaw ±π against the same turn
+  through 0, the quaternion on the env's cover: with ``EnvConfig.unique_quat`` the state jumps by 2 there, and
+  a φ that tears there sends a goal across ±π the long way round.
 - **Axis skills.** One episode per skill ±0.8 R along each latent axis: the yaw it turns [rad] and the base's
   displacement [m].
 """
@@ -21,12 +23,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from csd.goal import GoalController, yaw_of_quat
+from csd.goal import GoalController, replace_yaw, yaw_of_quat
 from train.evaluation.loading import LoadedRun
 from train.evaluation.rollouts import base_xy, base_yaw, rollout_skills, write_json
 
 PROBES = (("x", 1.0), ("y", 1.0), ("yaw", 0.5))
 """The probe moves: name and size ([m] along world x or y, [rad] about world z)."""
+WRAP_TURN = 0.02
+"""[rad] the turn through yaw ±π (and through 0) whose latent step says whether φ tears at ±π."""
 SKILL_FRACTION = 0.8
 """Skills of this fraction of the radius R (inside the prior's support, away from its rim)."""
 SKILLS = 16
@@ -34,13 +38,15 @@ SKILLS = 16
 
 
 def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.Tensor,
-                position_columns: tuple[int, int], quat_columns: tuple[int, int]) -> dict:
-    """The latent step of each probe move at raw states (B, S) (see the module's docstring).
+                position_columns: tuple[int, int], quat_columns: tuple[int, int], unique_quat: bool = False) -> dict:
+    """The latent step of each probe move at raw states (B, S) (see the module's docstring; ``unique_quat``: the
+    states' quaternions are kept to w ≥ 0, the env's ``unique_quat``).
 
-    Returns ``column_norm`` {probe: mean ‖Δφ‖}, ``singular_values`` (min(d, 3),) averaged over the states and,
-    for d = 3, ``turn_outside_moves``: the mean share of the turn's ‖Δφ‖ normal to the moves' plane (else None).
+    Returns ``column_norm`` {probe: mean ‖Δφ‖}, ``singular_values`` (min(d, 3),) averaged over the states,
+    for d = 3 ``turn_outside_moves``: the mean share of the turn's ‖Δφ‖ normal to the moves' plane (else None),
+    and ``wrap_turn`` {"through_pi", "through_zero"}: the mean ‖Δφ‖ of a :data:`WRAP_TURN` turn through each.
     """
-    gc = GoalController(encoder, position_columns, quat_columns, radius=1.0)
+    gc = GoalController(encoder, position_columns, quat_columns, radius=1.0, unique_quat=unique_quat)
     p0, (q0, q1) = position_columns[0], quat_columns
     here = torch.cat((states[:, p0:p0 + 2], yaw_of_quat(states[:, q0:q1])[:, None]), dim=1)
     with torch.no_grad():
@@ -50,6 +56,12 @@ def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.T
             goal = here.clone()
             goal[:, k] += size
             moves.append(encoder(gc.desired_state(states, goal)) - phi)
+        wrap = {}
+        for name, centre in (("through_pi", torch.pi), ("through_zero", 0.0)):
+            yaw = torch.full((len(states),), centre - WRAP_TURN / 2, dtype=states.dtype, device=states.device)
+            before = torch.cat((states[:, :q0], replace_yaw(states[:, q0:q1], yaw, unique_quat), states[:, q1:]), 1)
+            turned = gc.desired_state(before, torch.cat((here[:, :2], yaw[:, None] + WRAP_TURN), dim=1))
+            wrap[name] = float(torch.linalg.vector_norm(encoder(turned) - encoder(before), dim=1).mean())
     J = torch.stack(moves, dim=2).double()  # (B, d, probes)
     outside = None
     if J.shape[1] == 3:
@@ -60,6 +72,7 @@ def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.T
         "column_norm": {name: float(n) for (name, _), n in zip(PROBES, torch.linalg.vector_norm(J, dim=1).mean(0))},
         "singular_values": torch.linalg.svdvals(J).mean(0).tolist(),
         "turn_outside_moves": outside,
+        "wrap_turn": wrap,
     }
 
 
@@ -85,7 +98,8 @@ def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | 
     walked = torch.linalg.vector_norm(end[:, p0:p0 + 2] - states[standing, 0, p0:p0 + 2], dim=1)
     result = {**run.describe(), "steps": steps, "skills": skills, "seed": seed, "probes": dict(PROBES),
               "end_distance": float(walked.mean()) if len(end) else None,
-              "sensitivity": {at: sensitivity(run.encoder, s, run.position_columns, run.quat_columns)
+              "sensitivity": {at: sensitivity(run.encoder, s, run.position_columns, run.quat_columns,
+                                              run.env.unique_quat)
                               for at, s in ends.items()}}
     axes = axis_skills(run.skill_dim, run.radius)
     r = rollout_skills(run, axes, steps, desc="axis skills")
@@ -103,15 +117,17 @@ def markdown(result: dict) -> str:
     """The two tables of :func:`evaluate_axes`' result."""
     names = list(result["probes"])
     lines = ["| states | " + " | ".join(f"‖Δφ‖ of {n} {result['probes'][n]:g}" for n in names)
-             + " | singular values | turn outside the moves' plane |",
-             "|---|" + "---|" * (len(names) + 2)]
+             + f" | singular values | turn outside the moves' plane | ‖Δφ‖ of {WRAP_TURN:g} rad through ±π "
+             "| through 0 |",
+             "|---|" + "---|" * (len(names) + 4)]
     for at, r in result["sensitivity"].items():
         where = "spawn" if at == "spawn" else f"end ({result['end_distance']:.1f} m out)"
         outside = "" if r["turn_outside_moves"] is None else f"{r['turn_outside_moves']:.2f}"
         lines.append(f"| {where} | " + " | ".join(f"{r['column_norm'][n]:.3g}" for n in names) + " | "
-                     + ", ".join(f"{v:.3g}" for v in r["singular_values"]) + f" | {outside} |")
+                     + ", ".join(f"{v:.3g}" for v in r["singular_values"]) + f" | {outside} | "
+                     + f"{r['wrap_turn']['through_pi']:.3g} | {r['wrap_turn']['through_zero']:.3g} |")
     if "end" not in result["sensitivity"]:
-        lines.append("| end | every world fell |" + " |" * (len(names) + 1))
+        lines.append("| end | every world fell |" + " |" * (len(names) + 3))
     lines += ["", "| skill | yaw turned [rad] | displacement [m] | fell |", "|---|---|---|---|"]
     for a in result["axis_skills"]:
         lines.append(f"| {', '.join(f'{v + 0.0:g}' for v in a['skill'])} | {a['yaw_turned']:.2f} | "

@@ -38,7 +38,7 @@ def export_run(run: LoadedRun, out: Path) -> dict:
     meaning = run.env.action_meaning
     spec = ExportSpec(run.policy_dim, int(run.env.get_observations()["state"].shape[-1]), run.skill_dim, run.radius,
                       run.position_columns, run.quat_columns, meaning.offset, meaning.scale, OUTPUT_NAMES[meaning.target],
-                      run.prior.distribution == "sphere")
+                      run.prior.distribution == "sphere", run.env.unique_quat)
     info = export(run.actor, run.encoder, spec, out)
     info |= run.describe()
     info["inference_checkpoint"] = inference_checkpoint(run.path, out / "inference.pt").name

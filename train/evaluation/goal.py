@@ -238,8 +238,7 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTr
         raise ValueError(f"the env's episodes ({run.env.max_episode_length} steps) are shorter than the {steps} steps "
                          "of the goals; load the run with episode_length >= K · goal steps")
     heading = c == 3
-    controller = GoalController(run.encoder, run.position_columns, run.quat_columns if heading else None, run.radius,
-                                run.prior.distribution == "sphere")
+    controller = run.goal_controller(heading)
     r, index = _track(run, goals, controller, steps_per_goal, switch, open_loop, reach_radius, recorder)
     xy = base_xy(run, r.states)
     velocity = base_velocity(run, r)

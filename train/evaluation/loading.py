@@ -14,6 +14,7 @@ from csd.config import COMMAND_LINE, TrainConfig, resolve, resolve_device
 from csd.env.contract import SkillEnv
 from csd.env.registry import DEFAULT_KIND
 from csd.env.skills import SkillPrior
+from csd.goal import GoalController
 from csd.learn.objectives import Objective, objective_class, skill_prior
 from train.checkpoint import env_of, read_checkpoint, run_config
 from train.skill_runner import SkillRunner, build_run
@@ -83,6 +84,11 @@ class LoadedRun:
     def quat_columns(self) -> tuple[int, int] | None:
         s = self.env.base_heading
         return None if s is None else (s.start, s.stop)
+
+    def goal_controller(self, heading: bool) -> GoalController:
+        """z = φ(s_goal) − φ(s) of this run's φ, for goals (x, y) or, with ``heading``, (x, y, yaw)."""
+        return GoalController(self.encoder, self.position_columns, self.quat_columns if heading else None, self.radius,
+                              self.prior.distribution == "sphere", self.env.unique_quat)
 
     @property
     def policy_dim(self) -> int:

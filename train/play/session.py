@@ -15,7 +15,6 @@ from tensordict import TensorDict
 
 from csd.config import EnvConfig, SceneConfig, TrainConfig, with_robot_defaults
 from csd.config.play import Mode, PlayConfig
-from csd.goal import GoalController
 from csd.policies import SHIPPED, checkpoint_file
 from train.checkpoint import read_checkpoint, require_robot, run_config
 from train.evaluation.loading import LoadedRun, load_run, require_latent_space, untrained_run
@@ -99,10 +98,7 @@ class Player:
         self.env = run.env
         self.prior = run.prior
         self.has_heading = run.skill_dim == 3 and run.quat_columns is not None
-        self.goal_controller = (GoalController(run.encoder, run.position_columns,
-                                               run.quat_columns if self.has_heading else None, run.radius,
-                                               run.prior.distribution == "sphere")
-                                if run.latent_space else None)
+        self.goal_controller = run.goal_controller(self.has_heading) if run.latent_space else None
         self.steps = 0
         self.z = torch.zeros(self.env.num_envs, run.skill_dim, device=run.device)
         """The skills in the observations the policy acted on at the last step, float (N, d)."""
