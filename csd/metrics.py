@@ -142,6 +142,12 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def turns_through_pi(start_yaw: np.ndarray, goal_yaw: np.ndarray) -> np.ndarray:
+    """Whether the shorter turn from ``start_yaw`` to ``goal_yaw`` [rad] passes through yaw ±π (bool, broadcast)."""
+    start = wrap_angle(start_yaw)
+    return np.abs(start + wrap_angle(np.asarray(goal_yaw) - start)) > np.pi
+
+
 def goal_segment_metrics(
     xy: np.ndarray,
     speed: np.ndarray,

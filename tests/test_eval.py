@@ -339,6 +339,10 @@ def test_goal_on_anymal_with_recording(tmp_path, monkeypatch):
     r = json.loads((out / "goal.json").read_text())
     assert r["env"] == "anymal" and r["worlds"] == 2 and r["steps"] == 20
     assert all(g["heading_error"] is not None for g in r["goals"])
+    by_turn = r["summary"]["by_turn"]
+    assert by_turn["through_pi"]["goals"] + by_turn["not_through_pi"]["goals"] == 2
+    for g in r["goals"]:
+        assert g["turn_through_pi"] == bool(metrics.turns_through_pi(g["start_yaw"], g["goal"][2]))
     _images_open(out, ["goal_trajectories.png", "goal_profiles.png"])
     # The profiles' third panel is each world's wrapped heading error (broken where it wraps), ending at
     # goal.json's final one.
@@ -348,6 +352,7 @@ def test_goal_on_anymal_with_recording(tmp_path, monkeypatch):
         drawn = line[np.isfinite(line)]
         assert np.all((drawn >= -np.pi) & (drawn < np.pi))
         assert abs(line[-1]) == pytest.approx(g["heading_error"])
+        assert np.angle(np.exp(1j * (g["start_yaw"] - g["goal"][2]))) == pytest.approx(line[0], abs=1e-5)
     # The paths' figure: a red arrow per goal along its yaw, a blue one per world along its final heading.
     (paths,) = figures["goal_trajectories.png"]
     red = sorted(a for c, a in paths["arrows"] if c[:3] == (1.0, 0.0, 0.0))

@@ -118,6 +118,16 @@ def test_heading_error_is_wrapped():
     assert m["heading_error"][0] == pytest.approx(2 * np.pi - 6.2)
 
 
+def test_a_turn_through_pi_is_found_on_the_sampled_path_of_the_shorter_turn():
+    rng = np.random.default_rng(4)
+    start, goal = rng.uniform(-3 * np.pi, 3 * np.pi, 400), rng.uniform(-3 * np.pi, 3 * np.pi, 400)
+    a = np.angle(np.exp(1j * start))  # the start as a heading in (−π, π]
+    path = a[:, None] + np.linspace(0.0, 1.0, 2001) * np.angle(np.exp(1j * (goal - start)))[:, None]
+    want = np.any(np.abs(path) > np.pi, axis=1)
+    assert 0.1 < want.mean() < 0.9
+    np.testing.assert_array_equal(metrics.turns_through_pi(start, goal), want)
+
+
 def _segment(final_error, heading_error, final_index):
     return {"final_error": np.array(final_error, float), "heading_error": np.array(heading_error, float),
             "time_to_reach": np.array([0.1, np.nan, 0.3]), "overshoots": np.array([0, 2, 1]),

@@ -153,6 +153,10 @@ def _goal(args: argparse.Namespace) -> None:
     err = "-" if s["final_error_mean"] is None else f"{s['final_error_mean']:.3f} m"
     print(f"goal: success {s['success_rate']:.1%}, final error {err}, overshoots {s['overshoots_mean']:.2f}, "
           f"falls {s['fall_fraction']:.1%} → {out}")
+    if "by_turn" in s:
+        print("goal: by the shorter turn from the start to the goal's yaw: " + "; ".join(
+            f"{label} {t['goals']} goals, success {'-' if t['success_rate'] is None else format(t['success_rate'], '.1%')}"
+            for label, t in (("through ±π", s["by_turn"]["through_pi"]), ("not", s["by_turn"]["not_through_pi"]))))
     if r["constant_latent"]:
         _constant_phi(args.checkpoint, "z = φ(g) − φ(s) was 0 at every step, so the policy was given no goal")
 

@@ -198,6 +198,18 @@ def goal_skill_fn(controller: GoalController, goals: torch.Tensor, steps_per_goa
     return fn, index_log
 
 
+def _by_turn(entries: list[dict]) -> dict:
+    """Success, final and heading error of the goals whose shorter turn from the start passes through yaw ±π, and
+    of the others: where a φ tears at ±π (``csd eval axes``), the first are asked for the long way round."""
+    out = {}
+    for name, through in (("through_pi", True), ("not_through_pi", False)):
+        chosen = [e for e in entries if bool(e["turn_through_pi"]) == through]
+        mean = (lambda key: float(np.nanmean([e[key] for e in chosen]))) if chosen else (lambda key: None)
+        out[name] = {"goals": len(chosen), "success_rate": mean("success"), "final_error_mean": mean("final_error"),
+                     "heading_error_mean": mean("heading_error")}
+    return out
+
+
 def _track(run: LoadedRun, goals: np.ndarray, controller: GoalController, steps_per_goal: int, switch: str,
            open_loop: bool, reach_radius: float, recorder: Recorder | None) -> tuple[Rollout, np.ndarray]:
     """The rollouts of every world's goals, in batches of the env's worlds, and the (W, T + 1) active goal index."""
@@ -252,10 +264,17 @@ def evaluate_goal(run: LoadedRun, out: Path, goals: np.ndarray, tracking: GoalTr
         ok = metrics.goal_success(m, r.fell, reach_radius, heading_tolerance if heading else None)
         segments.append(m)
         successes.append(ok)
+        turn = {}
+        if heading:
+            start = yaw[np.arange(W), np.argmax(index == k, axis=1)]
+            turn = {"start_yaw": start, "turn_through_pi": metrics.turns_through_pi(start, goals[:, k, 2])}
         for w in range(W):
             entries.append({"world": w, "goal_index": k, "goal": goals[w, k], "fell": bool(r.fell[w]),
-                            "success": bool(ok[w]), **{name: v[w] for name, v in m.items() if name != "final_index"}})
+                            "success": bool(ok[w]), **{name: v[w] for name, v in m.items() if name != "final_index"},
+                            **{name: v[w] for name, v in turn.items()}})
     summary = metrics.goal_summary(segments, np.stack(successes, 1), r.fell, heading)
+    if heading:
+        summary["by_turn"] = _by_turn(entries)
     result = {
         **run.describe(), "worlds": W, "goals_per_world": K, "steps_per_goal": steps_per_goal, "steps": steps,
         "switch": switch, "open_loop": open_loop, "reach_radius": reach_radius,
