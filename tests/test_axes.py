@@ -83,6 +83,21 @@ def test_a_phi_of_the_raw_quaternion_tears_at_yaw_pi_only_on_the_unique_cover(un
     assert r["wrap_turn"]["through_zero"] == pytest.approx(2 * np.sin(half) * z, rel=1e-9)
 
 
+def test_the_steps_through_pi_carry_their_share_of_the_skill_error_and_the_constraint():
+    rng = np.random.default_rng(5)
+    e, c = rng.exponential(size=(6, 50)), rng.normal(size=(6, 50))
+    through, valid = rng.random((6, 50)) < 0.1, rng.random((6, 50)) < 0.9
+    r = axes.through_pi_shares(e, c, through, valid)
+    mine = [(e[b, t], c[b, t], through[b, t]) for b in range(6) for t in range(50) if valid[b, t]]
+    assert r["transitions"] == len(mine) and r["through_pi"] == sum(m[2] for m in mine)
+    assert r["skill_error_mean"] == pytest.approx(np.mean([m[0] for m in mine]))
+    assert r["skill_error_mean_others"] == pytest.approx(np.mean([m[0] for m in mine if not m[2]]))
+    assert r["skill_error_share"] == pytest.approx(sum(m[0] for m in mine if m[2]) / sum(m[0] for m in mine))
+    assert r["constraint_sum_through_pi"] == pytest.approx(sum(m[1] for m in mine if m[2]))
+    assert r["constraint_sum_others"] == pytest.approx(sum(m[1] for m in mine if not m[2]))
+    assert axes.through_pi_shares(e, None, through, valid)["constraint_sum_others"] is None
+
+
 def test_axis_skills_lie_along_each_axis_both_ways():
     z = axes.axis_skills(3, 50.0)
     np.testing.assert_allclose(z.numpy(), 40.0 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0],
@@ -92,8 +107,9 @@ def test_axis_skills_lie_along_each_axis_both_ways():
 def test_the_table_says_when_every_world_fell():
     spawn = {"column_norm": {"x": 1.0, "y": 1.0, "yaw": 0.5}, "singular_values": [1.0, 0.5], "turn_outside_moves": None,
              "wrap_turn": {"through_pi": 7.0, "through_zero": 0.1}}
+    through_pi = axes.through_pi_shares(np.ones((1, 2)), None, np.zeros((1, 2), bool), np.ones((1, 2), bool))
     table = axes.markdown({"probes": dict(axes.PROBES), "end_distance": None, "sensitivity": {"spawn": spawn},
-                           "axis_skills": []})
+                           "through_pi": through_pi, "axis_skills": []})
     assert "| spawn | 1 | 1 | 0.5 | 1, 0.5 |  | 7 | 0.1 |" in table and "| end | every world fell |" in table
 
 
@@ -114,4 +130,5 @@ def test_the_command_on_an_untrained_anymal(tmp_path, capsys):
     assert len(r["axis_skills"]) == 6
     assert all(len(r["sensitivity"][at]["singular_values"]) == 3 for at in ("spawn", "end"))
     assert all(np.isfinite(a["yaw_turned"]) for a in r["axis_skills"])
+    assert r["through_pi"]["transitions"] == 4 * 5 and r["through_pi"]["constraint_sum_others"] is not None
     assert "| 40, 0, 0 |" in capsys.readouterr().out

@@ -11,6 +11,9 @@ Two measurements, written to ``axes.json`` and printed as Markdown:
   axis; 0: turning reads as moving). And the latent step of a small turn through yaw ±π against the same turn
   through 0, the quaternion on the env's cover: with ``EnvConfig.unique_quat`` the state jumps by 2 there, and
   a φ that tears there sends a goal across ±π the long way round.
+- **Steps through ±π.** Of the sensitivity rollout's transitions, those whose base turns through yaw ±π, and
+  their share of the skill error e and of the constraint c summed (the two terms of φ's loss): where φ tears,
+  a few such steps carry most of both.
 - **Axis skills.** One episode per skill ±0.8 R along each latent axis: the yaw it turns [rad] and the base's
   displacement [m].
 """
@@ -25,7 +28,7 @@ import torch
 
 from csd.goal import GoalController, replace_yaw, yaw_of_quat
 from train.evaluation.loading import LoadedRun
-from train.evaluation.rollouts import base_xy, base_yaw, rollout_skills, write_json
+from train.evaluation.rollouts import base_xy, base_yaw, latents, rollout_skills, write_json
 
 PROBES = (("x", 1.0), ("y", 1.0), ("yaw", 0.5))
 """The probe moves: name and size ([m] along world x or y, [rad] about world z)."""
@@ -33,7 +36,7 @@ WRAP_TURN = 0.02
 """[rad] the turn through yaw ±π (and through 0) whose latent step says whether φ tears at ±π."""
 SKILL_FRACTION = 0.8
 """Skills of this fraction of the radius R (inside the prior's support, away from its rim)."""
-SKILLS = 16
+SKILLS = 64
 """Random skills (worlds) of the sensitivity rollout by default."""
 
 
@@ -76,6 +79,37 @@ def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.T
     }
 
 
+def through_pi_shares(skill_error: np.ndarray, constraint: np.ndarray | None, through_pi: np.ndarray,
+                      valid: np.ndarray) -> dict:
+    """The transitions through yaw ±π among the ``valid`` ones (all (B, T)) and what they carry: the mean skill error
+    e with and without them, their share of its sum, and the sum of the constraint c (``None``: unconstrained) over
+    them and over the others."""
+    chosen, others = through_pi & valid, ~through_pi & valid
+    out = {"transitions": int(valid.sum()), "through_pi": int(chosen.sum()),
+           "skill_error_mean": float(skill_error[valid].mean()),
+           "skill_error_mean_others": float(skill_error[others].mean()),
+           "skill_error_share": float(skill_error[chosen].sum() / max(skill_error[valid].sum(), 1e-12)),
+           "constraint_sum_through_pi": None, "constraint_sum_others": None}
+    if constraint is not None:
+        out |= {"constraint_sum_through_pi": float(constraint[chosen].sum()),
+                "constraint_sum_others": float(constraint[others].sum())}
+    return out
+
+
+def _transition_terms(run: LoadedRun, states: np.ndarray, z: torch.Tensor) -> tuple[np.ndarray, np.ndarray | None]:
+    """e and (for a constrained method) c of each transition of rollouts (B, T + 1, S) under skills z (B, d)."""
+    phi = torch.from_numpy(latents(run, states)).double()
+    y = (phi[:, 1:] - phi[:, :-1]).reshape(-1, phi.shape[-1])
+    steps = states.shape[1] - 1
+    e = run.objective.skill_error(y, z.double().cpu().repeat_interleave(steps, 0)).reshape(-1, steps).numpy()
+    if not run.objective.constrained:
+        return e, None
+    s = run.encoder.select(torch.from_numpy(states).double().reshape(-1, states.shape[-1]))
+    s = s.reshape(states.shape[0], steps + 1, -1)
+    c = run.objective.constraint(y, s[:, :-1].reshape(len(y), -1), s[:, 1:].reshape(len(y), -1))
+    return e, c.reshape(-1, steps).numpy()
+
+
 def axis_skills(skill_dim: int, radius: float) -> torch.Tensor:
     """(2d, d): ±``SKILL_FRACTION`` · R along each latent axis, the + skill of an axis first."""
     eye = torch.eye(skill_dim)
@@ -90,7 +124,8 @@ def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | 
     steps = steps or int(run.env.max_episode_length)
     g = torch.Generator().manual_seed(seed)
     random = torch.nn.functional.normalize(torch.randn(skills, run.skill_dim, generator=g), dim=1)
-    spread = rollout_skills(run, SKILL_FRACTION * run.radius * random, steps, desc="sensitivity")
+    skills_z = SKILL_FRACTION * run.radius * random
+    spread = rollout_skills(run, skills_z, steps, desc="sensitivity")
     standing = torch.from_numpy(spread.valid[:, -1] & ~spread.fell).to(run.device)  # a fallen world ends reset
     states = torch.from_numpy(spread.states).to(run.device)
     end, p0 = states[standing, -1], run.position_columns[0]
@@ -101,6 +136,10 @@ def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | 
               "sensitivity": {at: sensitivity(run.encoder, s, run.position_columns, run.quat_columns,
                                               run.env.unique_quat)
                               for at, s in ends.items()}}
+    spread_yaw = base_yaw(run, spread.states)
+    result["through_pi"] = through_pi_shares(*_transition_terms(run, spread.states, skills_z),
+                                             np.abs(np.diff(spread_yaw, axis=1)) > np.pi,
+                                             spread.valid[:, 1:] & spread.valid[:, :-1])
     axes = axis_skills(run.skill_dim, run.radius)
     r = rollout_skills(run, axes, steps, desc="axis skills")
     yaw = np.unwrap(base_yaw(run, r.states), axis=1)
@@ -128,6 +167,13 @@ def markdown(result: dict) -> str:
                      + f"{r['wrap_turn']['through_pi']:.3g} | {r['wrap_turn']['through_zero']:.3g} |")
     if "end" not in result["sensitivity"]:
         lines.append("| end | every world fell |" + " |" * (len(names) + 3))
+    t = result["through_pi"]
+    constraint = ("" if t["constraint_sum_through_pi"] is None else
+                  f"; the constraint c summed over them {t['constraint_sum_through_pi']:.4g}, over the others "
+                  f"{t['constraint_sum_others']:.4g}")
+    lines += ["", f"Steps through yaw ±π: {t['through_pi']} of {t['transitions']} transitions, "
+                  f"{t['skill_error_share']:.1%} of the skill error (mean e {t['skill_error_mean']:.4g}, "
+                  f"{t['skill_error_mean_others']:.4g} without them){constraint}."]
     lines += ["", "| skill | yaw turned [rad] | displacement [m] | fell |", "|---|---|---|---|"]
     for a in result["axis_skills"]:
         lines.append(f"| {', '.join(f'{v + 0.0:g}' for v in a['skill'])} | {a['yaw_turned']:.2f} | "
