@@ -11,9 +11,9 @@ Two measurements, written to ``axes.json`` and printed as Markdown:
   axis; 0: turning reads as moving). And the latent step of a small turn through yaw ±π against the same turn
   through 0, the quaternion on the env's cover: with ``EnvConfig.unique_quat`` the state jumps by 2 there, and
   a φ that tears there sends a goal across ±π the long way round.
-- **Steps through ±π.** Of the sensitivity rollout's transitions, those whose base turns through yaw ±π, and
-  their share of the skill error e and of the constraint c summed (the two terms of φ's loss): where φ tears,
-  a few such steps carry most of both.
+- **Steps through ±π.** Of an episode's transitions under skills from the run's prior, as training draws them,
+  those whose base turns through yaw ±π, and their share of the skill error e and of the constraint c summed
+  (the two terms of φ's loss): where φ tears, a few such steps carry most of both.
 - **Axis skills.** One episode per skill ±0.8 R along each latent axis: the yaw it turns [rad] and the base's
   displacement [m].
 """
@@ -37,7 +37,7 @@ WRAP_TURN = 0.02
 SKILL_FRACTION = 0.8
 """Skills of this fraction of the radius R (inside the prior's support, away from its rim)."""
 SKILLS = 64
-"""Random skills (worlds) of the sensitivity rollout by default."""
+"""Random skills (worlds) of the sensitivity rollout, and skills from the prior of the one through ±π, by default."""
 
 
 def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.Tensor,
@@ -118,14 +118,14 @@ def axis_skills(skill_dim: int, radius: float) -> torch.Tensor:
 
 def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | None = None, seed: int = 0) -> dict:
     """Both measurements (see the module's docstring) of a run whose env has a base heading (the ANYmal's), with
-    ``skills`` random skills and episodes of ``steps`` policy steps (default: the run's) → ``axes.json``."""
+    ``skills`` random skills (and as many from the prior) and episodes of ``steps`` policy steps (default: the
+    run's) → ``axes.json``."""
     if run.quat_columns is None:
         raise ValueError(f"{run.path}: its env's state has no base orientation, so φ has no heading to measure")
     steps = steps or int(run.env.max_episode_length)
     g = torch.Generator().manual_seed(seed)
     random = torch.nn.functional.normalize(torch.randn(skills, run.skill_dim, generator=g), dim=1)
-    skills_z = SKILL_FRACTION * run.radius * random
-    spread = rollout_skills(run, skills_z, steps, desc="sensitivity")
+    spread = rollout_skills(run, SKILL_FRACTION * run.radius * random, steps, desc="sensitivity")
     standing = torch.from_numpy(spread.valid[:, -1] & ~spread.fell).to(run.device)  # a fallen world ends reset
     states = torch.from_numpy(spread.states).to(run.device)
     end, p0 = states[standing, -1], run.position_columns[0]
@@ -136,10 +136,11 @@ def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | 
               "sensitivity": {at: sensitivity(run.encoder, s, run.position_columns, run.quat_columns,
                                               run.env.unique_quat)
                               for at, s in ends.items()}}
-    spread_yaw = base_yaw(run, spread.states)
-    result["through_pi"] = through_pi_shares(*_transition_terms(run, spread.states, skills_z),
-                                             np.abs(np.diff(spread_yaw, axis=1)) > np.pi,
-                                             spread.valid[:, 1:] & spread.valid[:, :-1])
+    prior_z = run.prior.sample(skills, g, "cpu")
+    prior = rollout_skills(run, prior_z, steps, desc="prior skills")
+    result["through_pi"] = through_pi_shares(*_transition_terms(run, prior.states, prior_z),
+                                             np.abs(np.diff(base_yaw(run, prior.states), axis=1)) > np.pi,
+                                             prior.valid[:, 1:] & prior.valid[:, :-1])
     axes = axis_skills(run.skill_dim, run.radius)
     r = rollout_skills(run, axes, steps, desc="axis skills")
     yaw = np.unwrap(base_yaw(run, r.states), axis=1)
@@ -171,7 +172,7 @@ def markdown(result: dict) -> str:
     constraint = ("" if t["constraint_sum_through_pi"] is None else
                   f"; the constraint c summed over them {t['constraint_sum_through_pi']:.4g}, over the others "
                   f"{t['constraint_sum_others']:.4g}")
-    lines += ["", f"Steps through yaw ±π: {t['through_pi']} of {t['transitions']} transitions, "
+    lines += ["", f"Steps through yaw ±π under the prior's skills: {t['through_pi']} of {t['transitions']} transitions, "
                   f"{t['skill_error_share']:.1%} of the skill error (mean e {t['skill_error_mean']:.4g}, "
                   f"{t['skill_error_mean_others']:.4g} without them){constraint}."]
     lines += ["", "| skill | yaw turned [rad] | displacement [m] | fell |", "|---|---|---|---|"]
