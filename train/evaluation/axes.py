@@ -1,6 +1,6 @@
 """``csd eval axes``: what a trained φ's latent axes encode, where the base is and which way it faces.
 
-Two measurements, written to ``axes.json`` and printed as Markdown:
+Three measurements, written to ``axes.json`` and printed as Markdown:
 
 - **Sensitivity.** At the spawn states of an episode under random skills of length 0.8 R, and at the last
   states of the worlds that did not fall, the latent step φ(s') − φ(s) of the same state with the base moved
@@ -117,7 +117,7 @@ def axis_skills(skill_dim: int, radius: float) -> torch.Tensor:
 
 
 def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | None = None, seed: int = 0) -> dict:
-    """Both measurements (see the module's docstring) of a run whose env has a base heading (the ANYmal's), with
+    """The measurements (see the module's docstring) of a run whose env has a base heading (the ANYmal's), with
     ``skills`` random skills (and as many from the prior) and episodes of ``steps`` policy steps (default: the
     run's) → ``axes.json``."""
     if run.quat_columns is None:
