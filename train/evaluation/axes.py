@@ -28,7 +28,7 @@ import torch
 
 from csd.goal import GoalController, replace_yaw, yaw_of_quat
 from train.evaluation.loading import LoadedRun
-from train.evaluation.rollouts import base_xy, base_yaw, latents, rollout_skills, write_json
+from train.evaluation.rollouts import Rollout, base_xy, base_yaw, latents, rollout_skills, write_json
 
 PROBES = (("x", 1.0), ("y", 1.0), ("yaw", 0.5))
 """The probe moves: name and size ([m] along world x or y, [rad] about world z)."""
@@ -96,12 +96,14 @@ def through_pi_shares(skill_error: np.ndarray, constraint: np.ndarray | None, th
     return out
 
 
-def _transition_terms(run: LoadedRun, states: np.ndarray, z: torch.Tensor) -> tuple[np.ndarray, np.ndarray | None]:
-    """e and (for a constrained method) c of each transition of rollouts (B, T + 1, S) under skills z (B, d)."""
+def _transition_terms(run: LoadedRun, rollout: Rollout) -> tuple[np.ndarray, np.ndarray | None]:
+    """e and (for a constrained method) c of each transition (B, T) of a rollout, under the skills it acted on."""
+    states = rollout.states
     phi = torch.from_numpy(latents(run, states)).double()
     y = (phi[:, 1:] - phi[:, :-1]).reshape(-1, phi.shape[-1])
     steps = states.shape[1] - 1
-    e = run.objective.skill_error(y, z.double().cpu().repeat_interleave(steps, 0)).reshape(-1, steps).numpy()
+    z = torch.from_numpy(rollout.skills).double().reshape(len(y), -1)
+    e = run.objective.skill_error(y, z).reshape(-1, steps).numpy()
     if not run.objective.constrained:
         return e, None
     s = run.encoder.select(torch.from_numpy(states).double().reshape(-1, states.shape[-1]))
@@ -136,9 +138,8 @@ def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | 
               "sensitivity": {at: sensitivity(run.encoder, s, run.position_columns, run.quat_columns,
                                               run.env.unique_quat)
                               for at, s in ends.items()}}
-    prior_z = run.prior.sample(skills, g, "cpu")
-    prior = rollout_skills(run, prior_z, steps, desc="prior skills")
-    result["through_pi"] = through_pi_shares(*_transition_terms(run, prior.states, prior_z),
+    prior = rollout_skills(run, run.prior.sample(skills, g, "cpu"), steps, desc="prior skills")
+    result["through_pi"] = through_pi_shares(*_transition_terms(run, prior),
                                              np.abs(np.diff(base_yaw(run, prior.states), axis=1)) > np.pi,
                                              prior.valid[:, 1:] & prior.valid[:, :-1])
     axes = axis_skills(run.skill_dim, run.radius)
