@@ -83,19 +83,39 @@ def test_a_phi_of_the_raw_quaternion_tears_at_yaw_pi_only_on_the_unique_cover(un
     assert r["wrap_turn"]["through_zero"] == pytest.approx(2 * np.sin(half) * z, rel=1e-9)
 
 
-def test_the_steps_through_pi_carry_their_share_of_the_skill_error_and_the_constraint():
+def test_a_subset_of_the_steps_carries_its_share_of_the_skill_error_and_the_constraint():
     rng = np.random.default_rng(5)
     e, c = rng.exponential(size=(6, 50)), rng.normal(size=(6, 50))
-    through, valid = rng.random((6, 50)) < 0.1, rng.random((6, 50)) < 0.9
-    r = axes.through_pi_shares(e, c, through, valid)
-    mine = [(e[b, t], c[b, t], through[b, t]) for b in range(6) for t in range(50) if valid[b, t]]
-    assert r["transitions"] == len(mine) and r["through_pi"] == sum(m[2] for m in mine)
+    chosen, valid = rng.random((6, 50)) < 0.1, rng.random((6, 50)) < 0.9
+    r = axes.subset_shares(e, c, chosen, valid)
+    mine = [(e[b, t], c[b, t], chosen[b, t]) for b in range(6) for t in range(50) if valid[b, t]]
+    assert r["transitions"] == len(mine) and r["chosen"] == sum(m[2] for m in mine)
     assert r["skill_error_mean"] == pytest.approx(np.mean([m[0] for m in mine]))
+    assert r["skill_error_mean_chosen"] == pytest.approx(np.mean([m[0] for m in mine if m[2]]))
     assert r["skill_error_mean_others"] == pytest.approx(np.mean([m[0] for m in mine if not m[2]]))
     assert r["skill_error_share"] == pytest.approx(sum(m[0] for m in mine if m[2]) / sum(m[0] for m in mine))
-    assert r["constraint_sum_through_pi"] == pytest.approx(sum(m[1] for m in mine if m[2]))
+    assert r["constraint_sum_chosen"] == pytest.approx(sum(m[1] for m in mine if m[2]))
     assert r["constraint_sum_others"] == pytest.approx(sum(m[1] for m in mine if not m[2]))
-    assert axes.through_pi_shares(e, None, through, valid)["constraint_sum_others"] is None
+    assert axes.subset_shares(e, None, chosen, valid)["constraint_sum_others"] is None
+    assert axes.subset_shares(e, c, np.zeros_like(valid), valid)["skill_error_mean_chosen"] is None
+
+
+def test_the_subsets_are_the_steps_through_pi_past_a_full_turn_and_of_the_largest_error():
+    rng = np.random.default_rng(6)
+    rate = rng.uniform(-0.2, 0.2, size=(5, 1))  # [rad/step] a base spinning at its own rate
+    unwrapped = rng.uniform(-np.pi, np.pi, size=(5, 1)) + rate * np.arange(81)
+    yaw = np.angle(np.exp(1j * unwrapped))
+    e, valid = rng.exponential(size=(5, 80)), np.ones((5, 80), bool)
+    r = axes.error_subsets(e, None, yaw, valid)
+    crossings = [t for b in range(5) for t in range(80)
+                 if np.floor((unwrapped[b, t] + np.pi) / (2 * np.pi)) != np.floor((unwrapped[b, t + 1] + np.pi) / (2 * np.pi))]
+    past = np.abs(unwrapped[:, 1:] - unwrapped[:, :1]) > 2 * np.pi
+    assert r["through_pi"]["chosen"] == len(crossings) > 0
+    assert r["past_a_full_turn"]["chosen"] == past.sum() > 0
+    assert r["past_a_full_turn"]["skill_error_share"] == pytest.approx(e[past].sum() / e.sum())
+    top = np.sort(e.ravel())[::-1][: int(np.ceil(axes.LARGEST * e.size))]
+    assert r["largest_error"]["chosen"] == len(top)
+    assert r["largest_error"]["skill_error_share"] == pytest.approx(top.sum() / e.sum())
 
 
 def test_axis_skills_lie_along_each_axis_both_ways():
@@ -107,10 +127,11 @@ def test_axis_skills_lie_along_each_axis_both_ways():
 def test_the_table_says_when_every_world_fell():
     spawn = {"column_norm": {"x": 1.0, "y": 1.0, "yaw": 0.5}, "singular_values": [1.0, 0.5], "turn_outside_moves": None,
              "wrap_turn": {"through_pi": 7.0, "through_zero": 0.1}}
-    through_pi = axes.through_pi_shares(np.ones((1, 2)), None, np.zeros((1, 2), bool), np.ones((1, 2), bool))
+    subsets = axes.error_subsets(np.ones((1, 2)), None, np.zeros((1, 3)), np.ones((1, 2), bool))
     table = axes.markdown({"probes": dict(axes.PROBES), "end_distance": None, "sensitivity": {"spawn": spawn},
-                           "through_pi": through_pi, "axis_skills": []})
+                           "error_subsets": subsets, "axis_skills": []})
     assert "| spawn | 1 | 1 | 0.5 | 1, 0.5 |  | 7 | 0.1 |" in table and "| end | every world fell |" in table
+    assert "| through yaw ±π | 0 of 2 | 0.0% |  | 1 |  |  |" in table
 
 
 @pytest.mark.slow
@@ -130,5 +151,6 @@ def test_the_command_on_an_untrained_anymal(tmp_path, capsys):
     assert len(r["axis_skills"]) == 6
     assert all(len(r["sensitivity"][at]["singular_values"]) == 3 for at in ("spawn", "end"))
     assert all(np.isfinite(a["yaw_turned"]) for a in r["axis_skills"])
-    assert r["through_pi"]["transitions"] == 4 * 5 and r["through_pi"]["constraint_sum_others"] is not None
+    assert all(r["error_subsets"][name]["transitions"] == 4 * 5 for name, _ in axes.SUBSETS)
+    assert r["error_subsets"]["through_pi"]["constraint_sum_others"] is not None
     assert "| 40, 0, 0 |" in capsys.readouterr().out

@@ -11,9 +11,11 @@ Three measurements, written to ``axes.json`` and printed as Markdown:
   axis; 0: turning reads as moving). And the latent step of a small turn through yaw ±π against the same turn
   through 0, the quaternion on the env's cover: with ``EnvConfig.unique_quat`` the state jumps by 2 there, and
   a φ that tears there sends a goal across ±π the long way round.
-- **Steps through ±π.** Of an episode's transitions under skills from the run's prior, as training draws them,
-  those whose base turns through yaw ±π, and their share of the skill error e and of the constraint c summed
-  (the two terms of φ's loss): where φ tears, a few such steps carry most of both.
+- **Where the skill error sits.** Of an episode's transitions under skills from the run's prior, as training
+  draws them, three subsets and their share of the skill error e and of the constraint c summed (the two terms
+  of φ's loss): the steps whose base turns through yaw ±π, the steps after the base has turned a full
+  revolution from its spawn (φ is a function of the orientation, so a skill that keeps spinning must tear
+  somewhere on every turn), and the 1 % of steps with the largest e. Where φ tears, a few steps carry most of e.
 - **Axis skills.** One episode per skill ±0.8 R along each latent axis: the yaw it turns [rad] and the base's
   displacement [m].
 """
@@ -37,7 +39,7 @@ WRAP_TURN = 0.02
 SKILL_FRACTION = 0.8
 """Skills of this fraction of the radius R (inside the prior's support, away from its rim)."""
 SKILLS = 64
-"""Random skills (worlds) of the sensitivity rollout, and skills from the prior of the one through ±π, by default."""
+"""Random skills (worlds) of the sensitivity rollout, and skills from the prior of the error subsets', by default."""
 
 
 def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.Tensor,
@@ -79,21 +81,39 @@ def sensitivity(encoder: Callable[[torch.Tensor], torch.Tensor], states: torch.T
     }
 
 
-def through_pi_shares(skill_error: np.ndarray, constraint: np.ndarray | None, through_pi: np.ndarray,
-                      valid: np.ndarray) -> dict:
-    """The transitions through yaw ±π among the ``valid`` ones (all (B, T)) and what they carry: the mean skill error
-    e with and without them, their share of its sum, and the sum of the constraint c (``None``: unconstrained) over
-    them and over the others."""
-    chosen, others = through_pi & valid, ~through_pi & valid
-    out = {"transitions": int(valid.sum()), "through_pi": int(chosen.sum()),
-           "skill_error_mean": float(skill_error[valid].mean()),
-           "skill_error_mean_others": float(skill_error[others].mean()),
-           "skill_error_share": float(skill_error[chosen].sum() / max(skill_error[valid].sum(), 1e-12)),
-           "constraint_sum_through_pi": None, "constraint_sum_others": None}
+LARGEST = 0.01
+"""The share of the valid transitions, those with the largest skill error, that :func:`evaluate_axes` reports."""
+
+
+def subset_shares(skill_error: np.ndarray, constraint: np.ndarray | None, chosen: np.ndarray,
+                  valid: np.ndarray) -> dict:
+    """The ``chosen`` transitions among the ``valid`` ones (all (B, T)) and what they carry: the mean skill error e
+    of all, of them and of the others (``None`` for an empty set), their share of its sum, and the sum of the
+    constraint c (``None``: unconstrained) over them and over the others."""
+    mine, others = chosen & valid, ~chosen & valid
+
+    def mean(m: np.ndarray) -> float | None:
+        return float(skill_error[m].mean()) if m.any() else None
+
+    out = {"transitions": int(valid.sum()), "chosen": int(mine.sum()), "skill_error_mean": mean(valid),
+           "skill_error_mean_chosen": mean(mine), "skill_error_mean_others": mean(others),
+           "skill_error_share": float(skill_error[mine].sum() / max(skill_error[valid].sum(), 1e-12)),
+           "constraint_sum_chosen": None, "constraint_sum_others": None}
     if constraint is not None:
-        out |= {"constraint_sum_through_pi": float(constraint[chosen].sum()),
+        out |= {"constraint_sum_chosen": float(constraint[mine].sum()),
                 "constraint_sum_others": float(constraint[others].sum())}
     return out
+
+
+def error_subsets(skill_error: np.ndarray, constraint: np.ndarray | None, yaw: np.ndarray, valid: np.ndarray) -> dict:
+    """:func:`subset_shares` of the transitions (B, T) through yaw ±π, past a full turn from the spawn, and with the
+    :data:`LARGEST` share of the largest e, from the base yaw (B, T + 1) [rad] of the states."""
+    turned = np.abs(np.unwrap(yaw, axis=1) - yaw[:, :1])[:, 1:]
+    cut = np.quantile(skill_error[valid], 1.0 - LARGEST)
+    return {name: subset_shares(skill_error, constraint, chosen, valid)
+            for name, chosen in (("through_pi", np.abs(np.diff(yaw, axis=1)) > np.pi),
+                                 ("past_a_full_turn", turned > 2 * np.pi),
+                                 ("largest_error", skill_error >= cut))}
 
 
 def _transition_terms(run: LoadedRun, rollout: Rollout) -> tuple[np.ndarray, np.ndarray | None]:
@@ -139,9 +159,8 @@ def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | 
                                               run.env.unique_quat)
                               for at, s in ends.items()}}
     prior = rollout_skills(run, run.prior.sample(skills, g, "cpu"), steps, desc="prior skills")
-    result["through_pi"] = through_pi_shares(*_transition_terms(run, prior),
-                                             np.abs(np.diff(base_yaw(run, prior.states), axis=1)) > np.pi,
-                                             prior.valid[:, 1:] & prior.valid[:, :-1])
+    result["error_subsets"] = error_subsets(*_transition_terms(run, prior), base_yaw(run, prior.states),
+                                            prior.valid[:, 1:] & prior.valid[:, :-1])
     axes = axis_skills(run.skill_dim, run.radius)
     r = rollout_skills(run, axes, steps, desc="axis skills")
     yaw = np.unwrap(base_yaw(run, r.states), axis=1)
@@ -154,8 +173,13 @@ def evaluate_axes(run: LoadedRun, out: Path, skills: int = SKILLS, steps: int | 
     return result
 
 
+SUBSETS = (("through_pi", "through yaw ±π"), ("past_a_full_turn", "past a full turn from the spawn"),
+           ("largest_error", f"the {LARGEST:.0%} with the largest e"))
+"""The subsets of :func:`error_subsets` as the table names them."""
+
+
 def markdown(result: dict) -> str:
-    """The two tables of :func:`evaluate_axes`' result."""
+    """The three tables of :func:`evaluate_axes`' result."""
     names = list(result["probes"])
     lines = ["| states | " + " | ".join(f"‖Δφ‖ of {n} {result['probes'][n]:g}" for n in names)
              + f" | singular values | turn outside the moves' plane | ‖Δφ‖ of {WRAP_TURN:g} rad through ±π "
@@ -169,13 +193,14 @@ def markdown(result: dict) -> str:
                      + f"{r['wrap_turn']['through_pi']:.3g} | {r['wrap_turn']['through_zero']:.3g} |")
     if "end" not in result["sensitivity"]:
         lines.append("| end | every world fell |" + " |" * (len(names) + 3))
-    t = result["through_pi"]
-    constraint = ("" if t["constraint_sum_through_pi"] is None else
-                  f"; the constraint c summed over them {t['constraint_sum_through_pi']:.4g}, over the others "
-                  f"{t['constraint_sum_others']:.4g}")
-    lines += ["", f"Steps through yaw ±π under the prior's skills: {t['through_pi']} of {t['transitions']} transitions, "
-                  f"{t['skill_error_share']:.1%} of the skill error (mean e {t['skill_error_mean']:.4g}, "
-                  f"{t['skill_error_mean_others']:.4g} without them){constraint}."]
+    lines += ["", "| transitions under the prior's skills | of | share of the skill error | mean e of them "
+                  "| of the others | c summed over them | over the others |", "|---|---|---|---|---|---|---|"]
+    for name, label in SUBSETS:
+        t = result["error_subsets"][name]
+        cells = [f"{t['chosen']} of {t['transitions']}", f"{t['skill_error_share']:.1%}"] + [
+            "" if t[k] is None else f"{t[k]:.4g}" for k in ("skill_error_mean_chosen", "skill_error_mean_others",
+                                                            "constraint_sum_chosen", "constraint_sum_others")]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     lines += ["", "| skill | yaw turned [rad] | displacement [m] | fell |", "|---|---|---|---|"]
     for a in result["axis_skills"]:
         lines.append(f"| {', '.join(f'{v + 0.0:g}' for v in a['skill'])} | {a['yaw_turned']:.2f} | "

@@ -301,7 +301,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     common(p)
     p.add_argument("--skills", type=int, default=ax.SKILLS,
                    help=f"random skills of length {ax.SKILL_FRACTION:g} R whose states are probed, and as many from "
-                        f"the prior whose steps through yaw ±π are counted (default: {ax.SKILLS})")
+                        f"the prior whose steps' skill error is split (default: {ax.SKILLS})")
     p.add_argument("--seed", type=int, default=0, help="seed of the random skills (default: 0)")
     p.set_defaults(func=_axes)
 
