@@ -325,6 +325,33 @@ def _keep_figures(monkeypatch) -> dict[str, list[dict]]:
 
 
 @pytest.mark.slow
+def test_goal_spawns_facing_the_yaw_range_asked_for(tmp_path):
+    from train.skill_runner import build_run
+
+    build_run(_tiny_config(tmp_path / "run", 4, skill_dim=3), tmp_path / "run").save(tmp_path / "run" / "model_0.pt")
+
+    def start_yaws(*flags: str) -> tuple[np.ndarray, dict]:
+        out = tmp_path / "out"
+        assert main(["eval", "goal", "--checkpoint", str(tmp_path / "run" / "model_0.pt"), "--device", "cpu",
+                     "--out", str(out), "--random-goals", "4", "--steps", "2", *flags]) == 0
+        r = json.loads((out / "goal.json").read_text())
+        return np.array([g["start_yaw"] for g in r["goals"]]), r
+
+    yaws, r = start_yaws()
+    assert r["spawn_yaw_range"] == pytest.approx(np.pi) and np.abs(yaws).max() > 0.1
+    yaws, r = start_yaws("--spawn-yaw-range", "0")
+    assert r["spawn_yaw_range"] == 0.0 and np.abs(yaws).max() < 1e-3
+    yaws, _ = start_yaws("--spawn-yaw-range", "0.3")
+    assert np.abs(yaws).max() <= 0.3 + 1e-3
+
+
+def test_goal_refuses_a_spawn_yaw_for_an_env_without_a_heading(checkpoint, tmp_path, capsys):
+    assert main(["eval", "goal", "--checkpoint", str(checkpoint), "--device", "cpu", "--out", str(tmp_path),
+                 "--random-goals", "2", "--steps", "2", "--spawn-yaw-range", "0"]) == 2
+    assert "--spawn-yaw-range" in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_goal_on_anymal_with_recording(tmp_path, monkeypatch):
     from train.skill_runner import build_run
 

@@ -139,7 +139,10 @@ def _goal(args: argparse.Namespace) -> None:
     if args.steps:
         steps_per_goal = max(1, args.steps // per_world)
     out = _out(args, loaded=loaded)
-    run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world, loaded)
+    spawn = None if args.spawn_yaw_range is None else {"spawn_yaw_range": args.spawn_yaw_range}
+    run = open_run(args.checkpoint, args.device, args.num_envs, worlds, steps_per_goal * per_world, loaded, spawn)
+    if spawn and run.quat_columns is None:
+        raise ValueError(f"--spawn-yaw-range: {args.checkpoint}'s env has no base heading to turn")
     caption = None
     if args.video:
         from train.play.session import describe_policy
@@ -294,6 +297,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--heading-tolerance", type=float, default=metrics.HEADING_TOLERANCE,
                    help=f"heading tolerance [rad] (default: {metrics.HEADING_TOLERANCE})")
     p.add_argument("--seed", type=int, default=0, help="seed of random goals (default: 0)")
+    p.add_argument("--spawn-yaw-range", type=float, default=None,
+                   help="the robots spawn facing a yaw uniform in ± this [rad] (default: the run's; 0: every robot "
+                        "starts facing +x, as the paper's heading figure starts them)")
     p.set_defaults(func=_goal)
 
     p = ev_sub.add_parser("axes", help="how far moving and turning the base move φ, and what a skill along each "

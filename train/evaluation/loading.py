@@ -102,7 +102,8 @@ class LoadedRun:
                 "encoder_input": c.skill.encoder_input,
                 "variant": c.variant, "env": self.env.kind,
                 "robot": c.env.scene.robot if getattr(self.env, "scene", None) is not None else None, "skill_dim": self.skill_dim, "skill_radius": self.radius,
-                "device": self.device, "num_envs": int(self.env.num_envs), "dt": self.dt}
+                "device": self.device, "num_envs": int(self.env.num_envs), "dt": self.dt,
+                "spawn_yaw_range": c.env.spawn_yaw_range if self.quat_columns is not None else None}
 
 
 def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
@@ -115,15 +116,16 @@ def require_latent_space(cfg: TrainConfig, checkpoint: str | Path) -> None:
 
 
 def _build(cfg: TrainConfig, device: str, num_envs: int | None, episode_length: int | None, kind: str,
-           settings: dict) -> tuple[TrainConfig, SkillEnv, SkillRunner]:
+           settings: dict, env_fields: dict | None = None) -> tuple[TrainConfig, SkillEnv, SkillRunner]:
     """The run's config (a stored run's: :func:`csd.config.resolve` resolves its device alone) with ``num_envs``
-    worlds and episodes of ``episode_length`` steps (defaults: the run's), an env of ``kind`` and a runner of
-    untrained networks on it (:func:`train.skill_runner.build_run`)."""
+    worlds and episodes of ``episode_length`` steps (defaults: the run's) and ``env_fields`` of its
+    :class:`csd.config.EnvConfig` replaced, an env of ``kind`` and a runner of untrained networks on it
+    (:func:`train.skill_runner.build_run`)."""
     n = int(num_envs if num_envs is not None else cfg.env.num_envs)
     length = int(episode_length if episode_length is not None else cfg.env.episode_length)
     if n <= 0 or length <= 0:
         raise ValueError(f"--num-envs and --steps must be > 0, got {n} and {length}")
-    env_cfg = dataclasses.replace(cfg.env, num_envs=n, episode_length=length)
+    env_cfg = dataclasses.replace(cfg.env, num_envs=n, episode_length=length, **(env_fields or {}))
     cfg = resolve(dataclasses.replace(cfg, env=env_cfg, device=device), {"device": COMMAND_LINE}, stored=True).config
     runner = build_run(cfg, kind=kind, settings=settings)
     return cfg, runner.env, runner
@@ -136,13 +138,14 @@ def _loaded(path: Path | None, cfg: TrainConfig, env: SkillEnv, runner: SkillRun
 
 
 def load_run(checkpoint: str | Path, device: str = "auto", num_envs: int | None = None,
-             episode_length: int | None = None, loaded: dict | None = None) -> LoadedRun:
+             episode_length: int | None = None, loaded: dict | None = None, env_fields: dict | None = None) -> LoadedRun:
     """Build the env of a checkpoint's run (``num_envs`` worlds, episodes of ``episode_length`` steps; defaults:
-    the run's) and load the actor and φ into it (``loaded``: the checkpoint as already read). A checkpoint whose
+    the run's; ``env_fields``: its other env settings to replace, such as ``spawn_yaw_range``) and load the actor
+    and φ into it (``loaded``: the checkpoint as already read). A checkpoint whose
     networks do not fit the env it describes is refused with the mismatching fields named (``SkillRunner.load``)."""
     path = Path(checkpoint)
     loaded = read_checkpoint(path) if loaded is None else loaded
-    cfg, env, runner = _build(run_config(loaded, path), device, num_envs, episode_length, *env_of(loaded))
+    cfg, env, runner = _build(run_config(loaded, path), device, num_envs, episode_length, *env_of(loaded), env_fields)
     runner.load(path, load_cfg={"actor": True, "encoder": True}, loaded=loaded)
     return _loaded(path, cfg, env, runner, int(loaded.get("iter", 0)))
 
@@ -154,7 +157,7 @@ def untrained_run(cfg: TrainConfig, device: str = "auto", num_envs: int | None =
 
 
 def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: int, steps: int | None,
-             loaded: dict | None = None) -> LoadedRun:
+             loaded: dict | None = None, env_fields: dict | None = None) -> LoadedRun:
     """:func:`load_run` with as many worlds as rollouts (capped by the run's ``num_envs``, or by
     :data:`CPU_MAX_WORLDS` on the CPU) unless ``num_envs`` is given (``loaded``: the checkpoint as already read)."""
     device = resolve_device(device, name="--device")
@@ -162,4 +165,4 @@ def open_run(checkpoint: str | Path, device: str, num_envs: int | None, count: i
     if num_envs is None:
         cap = run_config(loaded, checkpoint).env.num_envs if device != "cpu" else CPU_MAX_WORLDS
         num_envs = max(1, min(count, cap))
-    return load_run(checkpoint, device, num_envs, steps, loaded=loaded)
+    return load_run(checkpoint, device, num_envs, steps, loaded=loaded, env_fields=env_fields)
